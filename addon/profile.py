@@ -1,0 +1,231 @@
+"""Radial reflectance/transmittance profiles of a layer stack: the public entry point.
+
+``compute_profile(stack)`` evaluates every layer's closed-form spectrum on one
+shared k-grid (:mod:`.multipole`), folds the layers (:mod:`.stacking`), takes
+totals at k = 0 exactly, and inverts once (:mod:`.hankel`). The k-grid and the
+default radial extent follow from a tolerance (see :func:`plan_grid`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_at_origin
+from .layers import Stack
+from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
+from .stacking import COMBINE_MODES, StackSpectra, combine_layers
+
+MODELS = ("multipole", "dipole")
+DEFAULT_TOLERANCE = 1e-4
+#: Number of radii of the default radial grid (r = 0 plus a geometric series).
+DEFAULT_RADII = 128
+
+
+@dataclass
+class Profile:
+    """Result of :func:`compute_profile`. Profiles are per unit flux entering the top face."""
+
+    channels: list[str]
+    r_mm: np.ndarray  # (Nr,) mm
+    R: np.ndarray  # (C, Nr) 1/mm²
+    T: np.ndarray  # (C, Nr) 1/mm², diffuse part
+    R_total: np.ndarray  # (C,)
+    T_total: np.ndarray  # (C,) diffuse + collimated
+    T_collimated: np.ndarray  # (C,) unscattered part (a δ at r = 0, not in T(r))
+    model: str
+    combine: str
+    tolerance: float
+    timing_ms: float
+    grid: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "channels": list(self.channels),
+            "r_mm": self.r_mm.tolist(),
+            "R": self.R.tolist(),
+            "T": self.T.tolist(),
+            "R_total": self.R_total.tolist(),
+            "T_total": self.T_total.tolist(),
+            "T_collimated": self.T_collimated.tolist(),
+            "model": self.model,
+            "combine": self.combine,
+            "tolerance": self.tolerance,
+            "timing_ms": self.timing_ms,
+            "grid": self.grid,
+            "warnings": list(self.warnings),
+        }
+
+
+def layer_spectra(stack: Stack, k: np.ndarray) -> list[StackSpectra]:
+    """Per-layer spectra for light from above and from below, on a shared k-grid."""
+    out = []
+    for i, layer in enumerate(stack.layers):
+        a_top, a_bot = stack.boundary_factors(i)
+        args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
+        r_d, t_d, coll = slab_spectra(*args, a_top, a_bot, k)
+        r_u, t_u, _ = slab_spectra(*args, a_bot, a_top, k)
+        out.append(StackSpectra(r_d, t_d, r_u, t_u, coll))
+    return out
+
+
+def stack_spectra(stack: Stack, k: np.ndarray, combine: str = "aware") -> StackSpectra:
+    """Spectra R̂(k), T̂(k) of the whole stack (top-lit and bottom-lit)."""
+    return combine_layers(layer_spectra(stack, k), combine)
+
+
+def _length_scales(stack: Stack) -> tuple[float, float]:
+    """(smallest source distance to a face, largest diffusion length) over layers and channels, mm."""
+    z_min, l_max = math.inf, 0.0
+    for layer in stack.layers:
+        ell = layer.mean_free_path
+        z_min = min(z_min, float(ell.min()))
+        if not layer.is_semi_infinite:
+            d_eff, _ = thin_layer_weights(layer.thickness_mm, ell)
+            z_min = min(z_min, float((d_eff - ell).min()))
+        s_tr = layer.sigma_tr
+        # diffusion length 1/σtr; for σa = 0 the profile decays as a power law
+        inv = np.where(s_tr > 0, 1.0 / np.maximum(s_tr, 1e-300), np.inf)
+        l_max = max(l_max, float(np.min([inv.max(), 1e4 * ell.max()])))
+        if not layer.is_semi_infinite:
+            l_max = max(l_max, layer.thickness_mm)
+    return z_min, l_max
+
+
+def plan_grid(stack: Stack, tolerance: float) -> LogGrid:
+    """Log k-grid for a tolerance.
+
+    k_max: where the slowest exponential e^{−z k} (z the smallest source
+    distance to a face) has fallen to tolerance·e^{−21};
+    k_min: 1e-4·tolerance below the inverse of the longest diffusion length —
+    FFTLog's wrap-around error is proportional to k_min·F(0), so the grid
+    reaches far below the profile's scale (each decade costs ~58 points);
+    spacing: 0.04 in ln k at tolerance 1e-4, ∝ tolerance^¼.
+    Measured against the exact dipole (tests/test_profile.py): ≤ 5e-4
+    relative wherever R(r) > 1e-6 R(0).
+    """
+    z_min, l_max = _length_scales(stack)
+    k_max = (math.log(1.0 / tolerance) + 21.0) / z_min
+    k_min = 1e-4 * tolerance * min(1.0 / l_max, 1.0 / z_min)
+    dln = float(np.clip(0.04 * (tolerance / 1e-4) ** 0.25, 0.01, 0.1))
+    n = int(2 ** math.ceil(math.log2(math.log(k_max / k_min) / dln + 1)))
+    return LogGrid.create(k_min, k_max, n)
+
+
+def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float) -> np.ndarray:
+    """r = 0 plus a geometric series from ℓ_min/20 to where the energy left outside is below tolerance."""
+    left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
+    r_end = z_min
+    for c in range(energy.shape[0]):
+        idx = np.nonzero(left[c] > tolerance)[0]
+        if idx.size:
+            r_end = max(r_end, float(grid.r[min(idx[-1] + 1, grid.r.size - 1)]))
+    r_start = min(z_min / 20.0, r_end / 100.0)
+    return np.concatenate([[0.0], np.geomspace(r_start, r_end, DEFAULT_RADII - 1)])
+
+
+def _check_r(r_mm) -> np.ndarray:
+    r = np.atleast_1d(np.asarray(r_mm, dtype=float))
+    if r.ndim != 1 or not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise InputError(f"radii must be finite and >= 0 mm, got {r_mm!r}", where="--r-mm")
+    return r
+
+
+def compute_profile(
+    stack: Stack,
+    r_mm=None,
+    *,
+    model: str = "multipole",
+    combine: str = "aware",
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> Profile:
+    """R(r), T(r) (1/mm²) and totals of a stack, per unit flux entering the top.
+
+    Parameters
+    ----------
+    stack
+        Layers top first.
+    r_mm
+        Radii (mm). Default: 128 radii from 0 to where the energy left outside
+        falls below ``tolerance``.
+    model
+        ``"multipole"`` (any stack) or ``"dipole"`` (one semi-infinite layer only).
+    combine
+        ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed).
+    tolerance
+        Target relative error of the totals; R(r) is within ~100× that where
+        R(r) > 1e-6 R(0).
+    """
+    t0 = time.perf_counter()
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
+    if combine not in COMBINE_MODES:
+        raise InputError(f"unknown combine mode {combine!r}; choose from {', '.join(COMBINE_MODES)}", where="--combine")
+    if not (isinstance(tolerance, (int, float)) and 1e-10 <= tolerance <= 0.1):
+        raise InputError(f"tolerance must be in [1e-10, 0.1], got {tolerance!r}", where="--tolerance")
+    if model == "dipole" and (len(stack.layers) != 1 or not stack.layers[0].is_semi_infinite):
+        raise InputError(
+            "the dipole describes one semi-infinite layer only; this stack has "
+            f"{len(stack.layers)} layer(s), last thickness {stack.layers[-1].thickness_mm} mm: use --model multipole",
+            where="--model dipole",
+        )
+    r_req = None if r_mm is None else _check_r(r_mm)
+    grid = plan_grid(stack, tolerance)
+    zero = np.array([0.0])
+    totals = stack_spectra(stack, zero, combine)
+    spec = stack_spectra(stack, grid.k, combine)
+    R_total = totals.R_down[:, 0]
+    T_coll = totals.T_collimated
+    T_total = totals.T_down[:, 0] + T_coll
+    R_grid = inverse_hankel(spec.R_down, grid)
+    T_grid = inverse_hankel(spec.T_down, grid)
+    R0 = value_at_origin(spec.R_down, grid)
+    T0 = value_at_origin(spec.T_down, grid)
+    if r_req is None:
+        z_min, _ = _length_scales(stack)
+        energy = cumulative_energy(R_grid, grid, R0) + cumulative_energy(T_grid, grid, T0)
+        r_req = default_radii(energy, grid, R_total + T_total - T_coll, tolerance, z_min)
+    if model == "dipole":
+        layer = stack.layers[0]
+        a_top, _ = stack.boundary_factors(0)
+        R = np.array(
+            [
+                slab_profile_images(layer.sigma_a[c], layer.sigma_s_reduced[c], math.inf, a_top, 1.0, r_req, 0)[0]
+                for c in range(layer.channels)
+            ]
+        )
+        T = np.zeros_like(R)
+    else:
+        R = resample(R_grid, R0, grid, r_req)
+        T = resample(T_grid, T0, grid, r_req)
+    warnings = []
+    for i, layer in enumerate(stack.layers):
+        if not layer.is_semi_infinite:
+            thin = layer.thickness_mm * layer.sigma_t_reduced < 1.25
+            if thin.any():
+                labels = [stack.channels[c] for c in np.nonzero(thin)[0]]
+                warnings.append(
+                    f"layer {i + 1} ('{layer.name}') is thinner than 1.25 transport mean free paths in "
+                    f"{len(labels)} channel(s) ({', '.join(labels[:5])}{'…' if len(labels) > 5 else ''}): "
+                    "blended towards a transparent layer (see README, thin layers)"
+                )
+    return Profile(
+        channels=list(stack.channels),
+        r_mm=r_req,
+        R=R,
+        T=T,
+        R_total=R_total,
+        T_total=T_total,
+        T_collimated=T_coll,
+        model=model,
+        combine=combine,
+        tolerance=float(tolerance),
+        timing_ms=(time.perf_counter() - t0) * 1e3,
+        grid={"k_min": float(grid.k[0]), "k_max": float(grid.k[-1]), "n_k": int(grid.k.size)},
+        warnings=warnings,
+    )

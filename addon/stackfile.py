@@ -1,0 +1,114 @@
+"""Reading and validating stack files (TOML).
+
+Schema (all lengths mm, coefficients 1/mm)::
+
+    outside_eta = 1.0            # medium above (default 1.0)
+    below_eta = 1.0              # medium below the last layer (default 1.0)
+    channels = ["R", "G", "B"]   # or: wavelengths_nm = [450, 550, 650]
+
+    [[layers]]                   # one table per layer, top first
+    name = "epidermis"
+    thickness_mm = 0.25          # float, or inf (last layer only)
+    eta = 1.4
+    sigma_a = [0.1, 0.45, 3.0]
+    sigma_s_reduced = [4.5, 6.0, 6.0]   # or: sigma_s = [...] and g = [...]
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+from .layers import Layer, Stack
+
+TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description"}
+LAYER_KEYS = {"name", "thickness_mm", "eta", "sigma_a", "sigma_s_reduced", "sigma_s", "g"}
+
+
+def _number(value: Any, key: str, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"'{key}' must be a number, got {value!r}", where=where)
+    return float(value)
+
+
+def stack_from_dict(data: dict, where: str = "stack") -> Stack:
+    """Build a :class:`Stack` from parsed TOML/JSON data, naming ``where`` in errors."""
+    if not isinstance(data, dict):
+        raise InputError("must be a table", where=where)
+    unknown = set(data) - TOP_KEYS
+    if unknown:
+        raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(TOP_KEYS)}", where=where)
+    layers_raw = data.get("layers")
+    if not isinstance(layers_raw, list) or not layers_raw:
+        raise InputError("needs at least one [[layers]] table", where=where)
+    channels = data.get("channels")
+    wavelengths = data.get("wavelengths_nm")
+    if channels is not None and wavelengths is not None:
+        raise InputError("give 'channels' or 'wavelengths_nm', not both", where=where)
+    if channels is not None and (
+        not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels)
+    ):
+        raise InputError(f"'channels' must be a list of labels, got {channels!r}", where=where)
+    if wavelengths is not None:
+        if not isinstance(wavelengths, list) or not wavelengths:
+            raise InputError("'wavelengths_nm' must be a non-empty list of numbers", where=where)
+        wavelengths = [_number(w, "wavelengths_nm", where) for w in wavelengths]
+        if any(not (100.0 <= w <= 3000.0) for w in wavelengths):
+            raise InputError(f"'wavelengths_nm' must lie in 100–3000 nm, got {wavelengths}", where=where)
+    n_ch = len(channels) if channels else (len(wavelengths) if wavelengths else None)
+    layers = []
+    for i, raw in enumerate(layers_raw):
+        name = raw.get("name", f"layer{i + 1}") if isinstance(raw, dict) else f"layer{i + 1}"
+        lw = f"{where}: layer {i + 1} ('{name}')"
+        if not isinstance(raw, dict):
+            raise InputError("must be a table", where=lw)
+        unknown = set(raw) - LAYER_KEYS
+        if unknown:
+            raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(LAYER_KEYS)}", where=lw)
+        for key in ("thickness_mm", "eta", "sigma_a"):
+            if key not in raw:
+                raise InputError(f"missing '{key}'", where=lw)
+        thickness = raw["thickness_mm"]
+        if isinstance(thickness, str) and thickness.strip().lower() == "inf":
+            thickness = math.inf
+        thickness = _number(thickness, "thickness_mm", lw)
+        layer = Layer.create(
+            raw["sigma_a"],
+            raw.get("sigma_s_reduced"),
+            thickness,
+            _number(raw["eta"], "eta", lw),
+            str(name),
+            sigma_s=raw.get("sigma_s"),
+            g=raw.get("g"),
+            channels=n_ch,
+            where=lw,
+        )
+        n_ch = layer.channels
+        layers.append(layer)
+    try:
+        return Stack(
+            tuple(layers),
+            _number(data.get("outside_eta", 1.0), "outside_eta", where),
+            _number(data.get("below_eta", 1.0), "below_eta", where),
+            tuple(channels) if channels else (),
+            tuple(wavelengths) if wavelengths else None,
+        )
+    except InputError as exc:
+        if exc.where and exc.where.startswith(where):
+            raise
+        raise InputError(str(exc), where=where) from None
+
+
+def load_stack(path: str | Path) -> Stack:
+    """Read a stack TOML file; every problem raises :class:`InputError` naming the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such file", where=str(p))
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
+    return stack_from_dict(data, where=str(p))

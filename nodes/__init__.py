@@ -1,0 +1,1 @@
+"""Nodes of the Blender add-on (Blender-facing; bpy imported inside functions)."""

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The main job: set up .venv if needed, then run the default job.
+# Usage: ./run.sh [OUT_DIR]   (default OUT_DIR: out/)
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+"$root/scripts/bootstrap.sh"
+out="${1:-$root/out}"
+mkdir -p "$out"
+# Until the render job exists (issue: headless comparison renders) the main
+# job prints and saves the profile table of the default two-layer skin stack.
+"$root/.venv/bin/multilayer-skin" profile --stack "$root/presets/stacks/two_layer_skin.toml" | tee "$out/profile.txt"
+"$root/.venv/bin/multilayer-skin" profile --stack "$root/presets/stacks/two_layer_skin.toml" --json > "$out/profile.json"
+echo "wrote $out/profile.txt and $out/profile.json" >&2
