@@ -7,7 +7,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 out="${1:-$root/out}"
 mkdir -p "$out"
 # Until the render job exists (issue: headless comparison renders) the main
-# job prints and saves the profile table of the default two-layer skin stack.
-"$root/.venv/bin/multilayer-skin" profile --stack "$root/presets/stacks/two_layer_skin.toml" | tee "$out/profile.txt"
-"$root/.venv/bin/multilayer-skin" profile --stack "$root/presets/stacks/two_layer_skin.toml" --json > "$out/profile.json"
+# job prints and saves the RGB profile table of the default skin preset.
+"$root/.venv/bin/multilayer-skin" profile --preset fitzpatrick_iii | tee "$out/profile.txt"
+"$root/.venv/bin/multilayer-skin" profile --preset fitzpatrick_iii --spectral --json > "$out/profile.json"
 echo "wrote $out/profile.txt and $out/profile.json" >&2

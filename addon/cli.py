@@ -34,25 +34,116 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _emit(payload: dict, as_json: bool, text: Callable[[], str]) -> None:
+def _check_finite(obj, path: str = "") -> None:
+    """NaN must never reach the output; ±inf is allowed (semi-infinite thickness → JSON ``Infinity``)."""
+    if isinstance(obj, float) and obj != obj:
+        raise RuntimeError(f"internal error: NaN in output at {path or '/'}")
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _check_finite(v, f"{path}/{k}")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            _check_finite(v, f"{path}/{i}")
+
+
+def _emit(payload, as_json: bool, text: Callable[[], str]) -> None:
     if as_json:
-        json.dump(payload, sys.stdout, allow_nan=False)
+        _check_finite(payload)
+        json.dump(payload, sys.stdout)
         sys.stdout.write("\n")
     else:
         sys.stdout.write(text())
 
 
+# --------------------------------------------------------------------------- shared options
+SKIN_FLAGS = {
+    "melanin": "--melanin",
+    "melanin_blend": "--melanin-blend",
+    "hemoglobin": "--hemoglobin",
+    "oxygenation": "--oxygenation",
+    "epidermis_mm": "--epidermis-mm",
+    "dermis_mm": "--dermis-mm",
+    "eta": "--eta",
+}
+
+
+def add_skin_options(p: argparse.ArgumentParser, *, preset: bool = True) -> None:
+    """Skin parameters (each overrides the preset's value) and, optionally, --preset."""
+    from .skin import PARAMETER_RANGES, SkinParameters
+
+    g = p.add_argument_group("skin parameters (Donner & Jensen 2006 two-layer model)")
+    if preset:
+        g.add_argument("--preset", metavar="NAME", help="preset name (see `multilayer-skin presets`)")
+    defaults = SkinParameters()
+    for key, flag in SKIN_FLAGS.items():
+        lo, hi, unit, text = PARAMETER_RANGES[key]
+        g.add_argument(flag, dest=key, type=float, default=None, metavar="X",
+                       help=f"{text}; {lo:g}–{hi:g} {unit} (default {getattr(defaults, key):g})")
+
+
+def add_colour_options(p: argparse.ArgumentParser) -> None:
+    from .colour_pipeline import WORKING_SPACES
+    from .spectral_profile import DEFAULT_STEP_NM
+
+    g = p.add_argument_group("colour")
+    g.add_argument("--spectral-step", type=float, default=DEFAULT_STEP_NM, metavar="NM",
+                   help=f"spectral sampling step over 380–780 nm (default {DEFAULT_STEP_NM:g}: ΔE2000 < 0.5 vs 1 nm)")
+    g.add_argument("--rgb-shortcut", action="store_true", help="evaluate 3 wavelengths and use them as R, G, B")
+    g.add_argument("--illuminant", default="D65", help="CIE illuminant (default D65)")
+    g.add_argument("--working-space", default="Linear Rec.709", help=f"RGB working space: {', '.join(WORKING_SPACES)}")
+
+
+def skin_requested(args) -> bool:
+    return any(getattr(args, k, None) is not None for k in SKIN_FLAGS)
+
+
+def resolve_source(args):
+    """('stack', Stack) or ('skin', SkinParameters, Preset|None) from --stack / --preset / skin flags."""
+    from .presets import load_library
+    from .skin import SkinParameters
+    from .stackfile import load_stack
+
+    overrides = {k: getattr(args, k, None) for k in SKIN_FLAGS}
+    if getattr(args, "stack", None):
+        if getattr(args, "preset", None) or skin_requested(args):
+            raise InputError("give --stack, or --preset/skin parameters, not both", where=args.command)
+        return "stack", load_stack(args.stack), None
+    preset = None
+    if getattr(args, "preset", None):
+        lib = load_library()
+        for note in lib.notices:
+            print(f"notice: {note}", file=sys.stderr)
+        preset = lib.get(args.preset)
+        if preset.kind == "stack":
+            if skin_requested(args):
+                raise InputError(f"preset '{preset.name}' is an explicit stack; skin parameters do not apply",
+                                 where="--preset")
+            return "stack", preset.stack, preset
+        return "skin", preset.skin.replace(**overrides), preset
+    return "skin", SkinParameters().replace(**overrides), None
+
+
+def colour_settings(args):
+    from .colour_pipeline import illuminant_name, working_space_name
+    from .spectral_profile import ColourSettings
+
+    return ColourSettings(args.spectral_step, illuminant_name(args.illuminant), working_space_name(args.working_space),
+                          args.rgb_shortcut)
+
+
 # --------------------------------------------------------------------------- profile
 def _add_profile(sub) -> None:
-    p = sub.add_parser("profile", help="radial reflectance/transmittance profile of a layer stack")
-    src = p.add_mutually_exclusive_group()
-    src.add_argument("--stack", metavar="FILE.toml", help="stack file (see README, stack files)")
+    p = sub.add_parser("profile", help="radial reflectance/transmittance profile of a stack, preset or skin")
+    p.add_argument("--stack", metavar="FILE.toml", help="stack file (see README, stack files)")
+    add_skin_options(p)
+    add_colour_options(p)
     p.add_argument("--r-mm", metavar="R0,R1,…", help="radii in mm (default: 128 radii chosen by tolerance)")
     p.add_argument("--model", default="multipole", help="multipole (default) | dipole")
     p.add_argument("--combine", default="aware", help="aware (default) | symmetric")
     p.add_argument("--tolerance", type=float, default=1e-4, help="relative error target of the totals (1e-4)")
+    p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=_cmd_profile, source_group=src)
+    p.set_defaults(func=_cmd_profile)
 
 
 def _profile_table(prof) -> str:
@@ -71,26 +162,140 @@ def _profile_table(prof) -> str:
 
 
 def _cmd_profile(args) -> int:
-    from .profile import compute_profile
+    import time
 
-    stack = resolve_stack(args)
+    from .profile import compute_profile
+    from .spectral_profile import skin_profile
+
+    t0 = time.perf_counter()
+    kind, source, preset = resolve_source(args)
     r = parse_floats(args.r_mm, "--r-mm") if args.r_mm else None
-    prof = compute_profile(stack, r, model=args.model, combine=args.combine, tolerance=args.tolerance)
-    _emit(prof.to_json(), args.json, lambda: _profile_table(prof))
+    if kind == "stack":
+        if args.spectral:
+            raise InputError("--spectral applies to skin parameters, not explicit stacks", where="--spectral")
+        prof = compute_profile(source, r, model=args.model, combine=args.combine, tolerance=args.tolerance)
+        payload = prof.to_json()
+    else:
+        settings = colour_settings(args)
+        prof, spectral = skin_profile(source, r, settings=settings, model=args.model, combine=args.combine,
+                                      tolerance=args.tolerance)
+        prof.timing_ms = (time.perf_counter() - t0) * 1e3
+        payload = prof.to_json()
+        payload["skin"] = source.to_dict()
+        payload["working_space"] = settings.working_space
+        payload["illuminant"] = settings.illuminant
+        if args.spectral:
+            payload["spectral"] = {"wavelengths_nm": settings.wavelengths().tolist(), **{
+                k: spectral.to_json()[k] for k in ("R", "T", "R_total", "T_total", "T_collimated")}}
+    if preset is not None:
+        payload["preset"] = preset.name
+    _emit(payload, args.json, lambda: _profile_table(prof))
     return 0
 
 
-def resolve_stack(args):
-    """The stack named by --stack (later: --preset or skin parameters)."""
-    from .stackfile import load_stack
+# --------------------------------------------------------------------------- coefficients
+def _add_coefficients(sub) -> None:
+    p = sub.add_parser("coefficients", help="per-layer σa, σs′ per wavelength for skin parameters")
+    add_skin_options(p)
+    p.add_argument("--wavelengths-nm", metavar="L0,L1,…", help="wavelengths in nm (default 380–780 at 20 nm)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_coefficients)
 
-    if getattr(args, "stack", None):
-        return load_stack(args.stack)
-    raise InputError("give --stack FILE.toml", where=args.command)
+
+def _cmd_coefficients(args) -> int:
+    from .colour_pipeline import sample_wavelengths
+    from .skin import skin_stack
+    from .spectral_profile import DEFAULT_STEP_NM
+
+    kind, params, _ = resolve_source(args)
+    if kind != "skin":
+        raise InputError("coefficients need skin parameters or a skin preset", where="--preset")
+    lam = np.array(parse_floats(args.wavelengths_nm, "--wavelengths-nm")) if args.wavelengths_nm else sample_wavelengths(
+        DEFAULT_STEP_NM)
+    try:
+        stack = skin_stack(params, lam)
+    except ValueError as exc:
+        raise InputError(str(exc), where="--wavelengths-nm") from None
+    layers = [{"name": L.name, "thickness_mm": L.thickness_mm, "eta": L.eta, "sigma_a": L.sigma_a.tolist(),
+               "sigma_s_reduced": L.sigma_s_reduced.tolist()} for L in stack.layers]
+    payload = {"wavelengths_nm": lam.tolist(), "layers": layers, "outside_eta": stack.outside_eta,
+               "below_eta": stack.below_eta, "skin": params.to_dict()}
+
+    def table() -> str:
+        out = [f"{'nm':>8}" + "".join(f"{L['name'] + ' ' + q:>22}" for L in layers for q in ("σa", "σs′"))]
+        for i, w in enumerate(lam):
+            out.append(f"{w:8.1f}" + "".join(f"{L[k][i]:22.5g}" for L in layers for k in ("sigma_a", "sigma_s_reduced")))
+        return "\n".join(out) + "\n"
+
+    _emit(payload, args.json, table)
+    return 0
+
+
+# --------------------------------------------------------------------------- presets
+def _add_presets(sub) -> None:
+    p = sub.add_parser("presets", help="list the preset library (built-in and user presets)")
+    add_colour_options(p)
+    p.add_argument("--json", action="store_true", help="print a JSON list")
+    p.set_defaults(func=_cmd_presets)
+
+
+def _cmd_presets(args) -> int:
+    from .presets import load_library
+    from .spectral_profile import skin_total_rgb, stack_total_rgb
+
+    settings = colour_settings(args)
+    lib = load_library()
+    for note in lib.notices:
+        print(f"notice: {note}", file=sys.stderr)
+    rows = []
+    for p in lib.presets.values():
+        rgb = skin_total_rgb(p.skin, settings) if p.kind == "skin" else stack_total_rgb(p.stack, settings)
+        rows.append({"name": p.name, "kind": p.kind, "label": p.label, "description": p.description,
+                     "rgb": [float(x) for x in rgb], "origin": p.origin, "source": p.source})
+
+    def table() -> str:
+        out = [f"{'name':<18}{'kind':<7}{'R':>7}{'G':>7}{'B':>7}  description"]
+        out += [f"{r['name']:<18}{r['kind']:<7}" + "".join(f"{v:7.3f}" for v in r["rgb"]) + f"  {r['description']}"
+                + (" [user]" if r["origin"] == "user" else "") for r in rows]
+        return "\n".join(out) + "\n"
+
+    _emit(rows, args.json, table)
+    return 0
+
+
+# --------------------------------------------------------------------------- spectral-error
+def _add_spectral_error(sub) -> None:
+    p = sub.add_parser("spectral-error", help="ΔE2000 and cost of spectral sampling steps over the skin presets")
+    p.add_argument("--working-space", default="Linear Rec.709")
+    p.add_argument("--illuminant", default="D65")
+    p.add_argument("--repeats", type=int, default=5, help="timing repeats (median)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_spectral_error)
+
+
+def _cmd_spectral_error(args) -> int:
+    from .colour_pipeline import illuminant_name, working_space_name
+    from .presets import load_library
+    from .sampling_study import cheapest_within, sampling_table
+
+    skins = {p.name: p.skin for p in load_library().presets.values() if p.kind == "skin"}
+    rows = sampling_table(skins, working_space_name(args.working_space), illuminant_name(args.illuminant),
+                          max(1, args.repeats))
+    best = cheapest_within(rows)
+
+    def table() -> str:
+        out = ["| sampling | wavelengths | max ΔE2000 vs 1 nm | mean ΔE2000 | profile time (median) |", "|---|---|---|---|---|"]
+        out += [f"| {r['setting']} | {r['wavelengths']} | {r['max_delta_e']:.3f} | {r['mean_delta_e']:.3f} | "
+                f"{r['profile_ms']:.1f} ms |" for r in rows]
+        out.append(f"\ncheapest with max ΔE2000 < 0.5: {best['setting']}")
+        return "\n".join(out) + "\n"
+
+    _emit({"rows": rows, "cheapest_below_0_5": best["setting"]}, args.json, table)
+    return 0
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -108,5 +108,5 @@ def test_cli_bad_radii_and_tolerance(tmp_path):
 
 
 def test_cli_table_output():
-    res = run_cli("profile", "--stack", str(ROOT / "presets" / "stacks" / "two_layer_skin.toml"))
+    res = run_cli("profile", "--stack", str(ROOT / "tests" / "data" / "two_layer_skin.toml"))
     assert res.returncode == 0 and "R_total" in res.stdout

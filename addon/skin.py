@@ -1,0 +1,87 @@
+"""Physical skin parameters → a two-layer optical stack per wavelength.
+
+Donner & Jensen (2006) two-layer model (physics.md §4.1): an epidermis whose
+absorption is melanin (eu-/pheomelanin blend) over baseline tissue, over a
+dermis whose absorption is blood (oxy/deoxy blend) over baseline tissue.
+Reduced scattering follows a Mie + Rayleigh law; the dermis scatters at half
+the epidermis's rate (``dermis_scattering_scale``), as in pbrt-v2-skin and
+RISE (not confirmed in the primary text).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from . import chromophores as chrom
+from .errors import InputError
+from .layers import Layer, Stack
+
+#: (min, max, unit, help) of every parameter; used by validation, CLI help and the README.
+PARAMETER_RANGES: dict[str, tuple[float, float, str, str]] = {
+    "melanin": (0.0, 0.5, "fraction", "epidermal melanin volume fraction C_m"),
+    "melanin_blend": (0.0, 1.0, "fraction", "eumelanin share β_m of the melanin (rest pheomelanin)"),
+    "hemoglobin": (0.0, 0.3, "fraction", "dermal blood volume fraction C_h (typical 0.001–0.1)"),
+    "oxygenation": (0.0, 1.0, "fraction", "oxy-hemoglobin share γ of the blood"),
+    "epidermis_mm": (1e-4, 5.0, "mm", "epidermis thickness"),
+    "dermis_mm": (1e-3, math.inf, "mm", "dermis thickness (inf = semi-infinite)"),
+    "eta": (1.0, 2.0, "", "refractive index of both layers"),
+    "dermis_scattering_scale": (0.0, 2.0, "factor", "dermis σs′ relative to the epidermis"),
+}
+
+
+@dataclass(frozen=True)
+class SkinParameters:
+    """Physical skin parameters (units and ranges in :data:`PARAMETER_RANGES`)."""
+
+    melanin: float = 0.05
+    melanin_blend: float = 0.7
+    hemoglobin: float = 0.02
+    oxygenation: float = 0.75
+    epidermis_mm: float = 0.25
+    dermis_mm: float = math.inf
+    eta: float = 1.4
+    dermis_scattering_scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            lo, hi, unit, _ = PARAMETER_RANGES[f.name]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"must be a number, got {value!r}", where=f.name)
+            if math.isnan(value) or not lo <= value <= hi:
+                raise InputError(f"must be in [{lo:g}, {hi:g}] {unit}, got {value!r}".rstrip(), where=f.name)
+
+    def replace(self, **changes) -> "SkinParameters":
+        data = asdict(self)
+        data.update({k: v for k, v in changes.items() if v is not None})
+        return SkinParameters(**data)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def epidermis_absorption(p: SkinParameters, wavelength_nm) -> np.ndarray:
+    """σa of the epidermis (1/mm): C_m[β σ_em + (1−β)σ_pm] + (1 − C_m)σ_base."""
+    mel = p.melanin_blend * chrom.eumelanin(wavelength_nm) + (1 - p.melanin_blend) * chrom.pheomelanin(wavelength_nm)
+    return p.melanin * mel + (1 - p.melanin) * chrom.baseline(wavelength_nm)
+
+
+def dermis_absorption(p: SkinParameters, wavelength_nm) -> np.ndarray:
+    """σa of the dermis (1/mm): C_h[γ σ_oxy + (1−γ)σ_deoxy] + (1 − C_h)σ_base."""
+    blood = p.oxygenation * chrom.oxyhemoglobin_blood(wavelength_nm) + (1 - p.oxygenation) * chrom.deoxyhemoglobin_blood(
+        wavelength_nm
+    )
+    return p.hemoglobin * blood + (1 - p.hemoglobin) * chrom.baseline(wavelength_nm)
+
+
+def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0) -> Stack:
+    """Epidermis over dermis, one channel per wavelength (nm)."""
+    lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
+    s_epi = chrom.epidermis_scattering(lam)
+    epi = Layer.create(epidermis_absorption(p, lam), s_epi, p.epidermis_mm, p.eta, "epidermis")
+    derm = Layer.create(dermis_absorption(p, lam), p.dermis_scattering_scale * s_epi, p.dermis_mm, p.eta, "dermis")
+    below = p.eta if math.isinf(p.dermis_mm) else 1.0
+    return Stack((epi, derm), outside_eta, below, wavelengths_nm=tuple(float(x) for x in lam))
