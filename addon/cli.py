@@ -263,6 +263,64 @@ def _cmd_presets(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- reference
+def _add_reference(sub) -> None:
+    p = sub.add_parser("reference", help="layered Monte Carlo reference (MCML physics) of a stack")
+    p.add_argument("--stack", metavar="FILE.toml", help="stack file")
+    add_skin_options(p)
+    p.add_argument("--wavelengths-nm", metavar="L0,L1,…", help="skin sources: wavelengths (default 450,550,650)")
+    p.add_argument("--photons", type=int, required=True, help="photons per channel")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--batches", type=int, default=16, help="independent batches for the standard errors")
+    p.add_argument("--r-mm", metavar="R0,R1,…", help="bin centres in mm (default: 48 radii chosen like `profile`)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_reference)
+
+
+def reference_stack(args):
+    """The stack a reference/bench command runs on (skin sources at a few wavelengths)."""
+    from .skin import skin_stack
+
+    kind, source, _ = resolve_source(args)
+    if kind == "stack":
+        return source
+    lam = parse_floats(args.wavelengths_nm, "--wavelengths-nm") if args.wavelengths_nm else [450.0, 550.0, 650.0]
+    return skin_stack(source, lam)
+
+
+def default_reference_radii(stack) -> np.ndarray:
+    from .profile import compute_profile
+
+    r = compute_profile(stack).r_mm
+    return r[np.unique(np.linspace(0, r.size - 1, 48).astype(int))]
+
+
+def _cmd_reference(args) -> int:
+    from .montecarlo import simulate_stack
+
+    stack = reference_stack(args)
+    if args.batches < 2:
+        raise InputError("needs at least 2 batches", where="--batches")
+    r = np.array(parse_floats(args.r_mm, "--r-mm")) if args.r_mm else default_reference_radii(stack)
+    ref = simulate_stack(stack, args.photons, r, seed=args.seed, batches=args.batches)
+    payload = ref.to_json()
+
+    def table() -> str:
+        out = [f"Monte Carlo, {ref.photons} photons per channel, seed {ref.seed}, {ref.timing_ms / 1e3:.1f} s"]
+        out += [f"note: {n}" for n in ref.notes]
+        out.append(f"specular reflection {ref.R_specular:.5f} (not included below; per entering flux)")
+        out.append(f"{'':>14}" + "".join(f"{c:>22}" for c in ref.channels))
+        out.append(f"{'R_total':>14}" + "".join(f"{v:12.5f} ± {e:7.5f}" for v, e in zip(ref.R_total, ref.R_total_se)))
+        out.append(f"{'T_total':>14}" + "".join(f"{v:12.5f} ± {e:7.5f}" for v, e in zip(ref.T_total, ref.T_total_se)))
+        for i in range(ref.r_mm.size):
+            out.append(f"{ref.r_mm[i]:14.5g}" + "".join(f"{ref.R[c, i]:12.4e} ± {ref.R_se[c, i]:7.1e}"
+                                                          for c in range(len(ref.channels))))
+        return "\n".join(out) + "\n"
+
+    _emit(payload, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- spectral-error
 def _add_spectral_error(sub) -> None:
     p = sub.add_parser("spectral-error", help="ΔE2000 and cost of spectral sampling steps over the skin presets")
@@ -295,7 +353,7 @@ def _cmd_spectral_error(args) -> int:
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:
