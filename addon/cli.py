@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Callable, Sequence
 
@@ -64,6 +65,7 @@ SKIN_FLAGS = {
     "epidermis_mm": "--epidermis-mm",
     "dermis_mm": "--dermis-mm",
     "eta": "--eta",
+    "anisotropy": "--anisotropy",
 }
 
 
@@ -321,6 +323,43 @@ def _cmd_reference(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- bench
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="speed against error of every method and setting")
+    p.add_argument("--quick", action="store_true", help="fewer settings and photons (< 60 s on 2 cores)")
+    p.add_argument("--plot", metavar="FILE.png", help="write the log-log Pareto plot (needs matplotlib)")
+    p.add_argument("--json", action="store_true", help="print the rows as a JSON list")
+    p.set_defaults(func=_cmd_bench)
+
+
+def _cmd_bench(args) -> int:
+    from pathlib import Path
+
+    from .bench import pareto_plot, run_bench
+
+    if args.plot:
+        parent = Path(args.plot).resolve().parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            raise InputError("directory does not exist or is not writable", where=f"--plot {args.plot}")
+    rows = run_bench(args.quick, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    if args.plot:
+        pareto_plot(rows, args.plot)
+
+    def fmt(v):
+        return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.2e}"
+
+    def table() -> str:
+        out = ["| method | setting | median time (ms) | error vs converged | error vs MC (totals) | R(r) vs MC |",
+               "|---|---|---|---|---|---|"]
+        out += [f"| {r['method']} | {r['setting']} | {fmt(r['time_ms'])} | {fmt(r['error_vs_converged'])} | "
+                f"{fmt(r['error_vs_mc'])} | {fmt(r.get('profile_error_vs_mc'))} |" for r in rows]
+        return "\n".join(out) + "\n"
+
+    clean = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()} for r in rows]
+    _emit(clean, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- spectral-error
 def _add_spectral_error(sub) -> None:
     p = sub.add_parser("spectral-error", help="ΔE2000 and cost of spectral sampling steps over the skin presets")
@@ -353,7 +392,7 @@ def _cmd_spectral_error(args) -> int:
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_bench, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:

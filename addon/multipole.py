@@ -164,3 +164,28 @@ def dipole_total(albedo_reduced: np.ndarray, a_top: float) -> np.ndarray:
     """Jensen 2001 closed-form total diffuse reflectance of a half-space (physics.md §1.4)."""
     s = np.sqrt(3.0 * (1.0 - albedo_reduced))
     return 0.5 * albedo_reduced * (1.0 + np.exp(-(4.0 / 3.0) * a_top * s)) * np.exp(-s)
+
+
+def slab_spectra_truncated(
+    sigma_a: np.ndarray,
+    sigma_s_reduced: np.ndarray,
+    thickness_mm: float,
+    a_top: float,
+    a_bottom: float,
+    k: np.ndarray,
+    n_images: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """R̂(k), T̂(k) from the truncated sum of 2n + 1 dipole pairs (the classic evaluation; benchmark only)."""
+    st, alb, diff, s_tr, ell = _derived(sigma_a, sigma_s_reduced)
+    q = np.sqrt(s_tr[:, None] ** 2 + np.asarray(k, dtype=float)[None, :] ** 2)
+    R = np.zeros_like(q)
+    T = np.zeros_like(q)
+    d = float(thickness_mm)
+    for c in range(st.size):
+        zb0, zbd = 2 * a_top * diff[c], 2 * a_bottom * diff[c]
+        zr, zv = image_positions(d, ell[c], zb0, zbd, n_images)
+        for z_list, sign in ((zr, 1.0), (zv, -1.0)):
+            for z in z_list:
+                R[c] += sign * 0.5 * alb[c] * np.sign(z) * np.exp(-abs(z) * q[c])
+                T[c] += sign * 0.5 * alb[c] * np.sign(d - z) * np.exp(-abs(d - z) * q[c])
+    return R, T

@@ -20,7 +20,10 @@ from .layers import Stack
 from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra, combine_layers
 
-MODELS = ("multipole", "dipole")
+MODELS = ("multipole", "dipole", "multipole-ad")
+#: The model the product (bake, render) uses by default: it measures best against the
+#: Monte Carlo reference (README "Model error"; totals ≤ 0.5 %).
+BEST_MODEL = "multipole-ad"
 DEFAULT_TOLERANCE = 1e-4
 #: Number of radii of the default radial grid (r = 0 plus a geometric series).
 DEFAULT_RADII = 128
@@ -77,6 +80,17 @@ def layer_spectra(stack: Stack, k: np.ndarray) -> list[StackSpectra]:
 def stack_spectra(stack: Stack, k: np.ndarray, combine: str = "aware") -> StackSpectra:
     """Spectra R̂(k), T̂(k) of the whole stack (top-lit and bottom-lit)."""
     return combine_layers(layer_spectra(stack, k), combine)
+
+
+def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aware") -> np.ndarray:
+    """Total diffuse reflectance per channel without any inverse transform (k = 0, or adding-doubling)."""
+    if model == "multipole-ad":
+        from .adding_doubling import stack_totals
+
+        return stack_totals(stack)[0]
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
+    return stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
 
 
 def _length_scales(stack: Stack) -> tuple[float, float]:
@@ -154,7 +168,9 @@ def compute_profile(
         Radii (mm). Default: 128 radii from 0 to where the energy left outside
         falls below ``tolerance``.
     model
-        ``"multipole"`` (any stack) or ``"dipole"`` (one semi-infinite layer only).
+        ``"multipole"`` (any stack), ``"dipole"`` (one semi-infinite layer only), or
+        ``"multipole-ad"``: multipole shapes rescaled to the exact adding-doubling totals
+        (:mod:`.adding_doubling`; handles g and Fresnel boundaries exactly; one index for all layers).
     combine
         ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed).
     tolerance
@@ -186,6 +202,16 @@ def compute_profile(
     T_grid = inverse_hankel(spec.T_down, grid)
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
+    if model == "multipole-ad":
+        from .adding_doubling import stack_totals
+
+        R_ad, T_ad = stack_totals(stack)
+        s_r = np.divide(R_ad, R_total, out=np.zeros_like(R_ad), where=R_total > 0)
+        t_diff = T_total - T_coll
+        s_t = np.divide(np.maximum(T_ad - T_coll, 0.0), t_diff, out=np.zeros_like(T_ad), where=t_diff > 0)
+        R_grid, R0, R_total = R_grid * s_r[:, None], R0 * s_r, R_ad
+        T_grid, T0 = T_grid * s_t[:, None], T0 * s_t
+        T_total = T_coll + t_diff * s_t
     if r_req is None:
         z_min, _ = _length_scales(stack)
         energy = cumulative_energy(R_grid, grid, R0) + cumulative_energy(T_grid, grid, T0)

@@ -30,13 +30,14 @@ def _median_ms(fn, repeats: int) -> float:
 def sampling_table(skins: dict[str, SkinParameters], working_space: str = "Linear Rec.709",
                    illuminant: str = "D65", repeats: int = 5) -> list[dict]:
     """Rows {setting, wavelengths, max_delta_e, mean_delta_e, profile_ms} over the given skins."""
-    ref = {n: skin_total_rgb(p, ColourSettings(1.0, illuminant, working_space)) for n, p in skins.items()}
+    ref = {n: skin_total_rgb(p, ColourSettings(1.0, illuminant, working_space), model="multipole") for n, p in skins.items()}
     settings = [(f"{s:g} nm", ColourSettings(s, illuminant, working_space)) for s in STEPS_NM]
     settings.append(("RGB shortcut", ColourSettings(illuminant=illuminant, working_space=working_space, rgb_shortcut=True)))
     first = next(iter(skins.values()))
     rows = []
     for label, cs in settings:
-        de = np.array([float(delta_e2000(skin_total_rgb(p, cs), ref[n], working_space)) for n, p in skins.items()])
+        de = np.array([float(delta_e2000(skin_total_rgb(p, cs, model="multipole"), ref[n], working_space))
+                       for n, p in skins.items()])
         ms = _median_ms(lambda: skin_profile(first, settings=cs), repeats)
         rows.append({"setting": label, "wavelengths": int(cs.wavelengths().size), "max_delta_e": float(de.max()),
                      "mean_delta_e": float(de.mean()), "profile_ms": ms,

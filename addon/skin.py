@@ -29,6 +29,7 @@ PARAMETER_RANGES: dict[str, tuple[float, float, str, str]] = {
     "dermis_mm": (1e-3, math.inf, "mm", "dermis thickness (inf = semi-infinite)"),
     "eta": (1.0, 2.0, "", "refractive index of both layers"),
     "dermis_scattering_scale": (0.0, 2.0, "factor", "dermis σs′ relative to the epidermis"),
+    "anisotropy": (0.0, 0.95, "", "Henyey–Greenstein g of both layers (transport references only)"),
 }
 
 
@@ -44,6 +45,9 @@ class SkinParameters:
     dermis_mm: float = math.inf
     eta: float = 1.4
     dermis_scattering_scale: float = 0.5
+    #: g ≈ 0.8 for skin (Jacques 1998; physics.md §3.2). Diffusion uses σs′ only; the
+    #: Monte Carlo and adding-doubling references use σs = σs′/(1 − g) and g.
+    anisotropy: float = 0.8
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -81,7 +85,10 @@ def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0) -> S
     """Epidermis over dermis, one channel per wavelength (nm)."""
     lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
     s_epi = chrom.epidermis_scattering(lam)
-    epi = Layer.create(epidermis_absorption(p, lam), s_epi, p.epidermis_mm, p.eta, "epidermis")
-    derm = Layer.create(dermis_absorption(p, lam), p.dermis_scattering_scale * s_epi, p.dermis_mm, p.eta, "dermis")
+    g = np.full(lam.size, p.anisotropy)
+    epi = Layer.create(epidermis_absorption(p, lam), sigma_s=s_epi / (1 - g), g=g, thickness_mm=p.epidermis_mm,
+                       eta=p.eta, name="epidermis")
+    derm = Layer.create(dermis_absorption(p, lam), sigma_s=p.dermis_scattering_scale * s_epi / (1 - g), g=g,
+                        thickness_mm=p.dermis_mm, eta=p.eta, name="dermis")
     below = p.eta if math.isinf(p.dermis_mm) else 1.0
     return Stack((epi, derm), outside_eta, below, wavelengths_nm=tuple(float(x) for x in lam))

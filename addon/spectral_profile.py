@@ -28,7 +28,7 @@ from .colour_pipeline import (
     working_space_name,
 )
 from .layers import Stack
-from .profile import DEFAULT_TOLERANCE, Profile, compute_profile, stack_spectra
+from .profile import BEST_MODEL, DEFAULT_TOLERANCE, Profile, compute_profile, total_reflectance
 from .skin import SkinParameters, skin_stack
 
 #: Default spectral step (nm): the cheapest step with ΔE2000 < 0.5 against 1 nm over all
@@ -54,17 +54,21 @@ def weights_for(wavelengths_nm: np.ndarray, settings: ColourSettings) -> np.ndar
     return rgb_weights(wavelengths_nm, settings.illuminant, settings.working_space)
 
 
-def skin_total_rgb(params: SkinParameters, settings: ColourSettings | None = None, combine: str = "aware") -> np.ndarray:
-    """Total diffuse reflectance as linear RGB (3,), from k = 0 only (no inverse transform)."""
+def skin_total_rgb(params: SkinParameters, settings: ColourSettings | None = None, combine: str = "aware",
+                   model: str = BEST_MODEL) -> np.ndarray:
+    """Total diffuse reflectance as linear RGB (3,), without any inverse transform."""
     settings = settings or ColourSettings()
     lam = settings.wavelengths()
-    r_total = stack_spectra(skin_stack(params, lam), np.array([0.0]), combine).R_down[:, 0]
+    r_total = total_reflectance(skin_stack(params, lam), model, combine)
     return weights_for(lam, settings) @ r_total
 
 
-def stack_total_rgb(stack: Stack, settings: ColourSettings | None = None, combine: str = "aware") -> np.ndarray:
+def stack_total_rgb(stack: Stack, settings: ColourSettings | None = None, combine: str = "aware",
+                    model: str = BEST_MODEL) -> np.ndarray:
     """RGB total reflectance of a stack: spectral stacks through the pipeline, RGB stacks as they are."""
-    r_total = stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
+    if model == "multipole-ad" and len({layer.eta for layer in stack.layers}) > 1:
+        model = "multipole"  # adding-doubling needs one index; say so where it matters (bake warnings)
+    r_total = total_reflectance(stack, model, combine)
     if stack.wavelengths_nm is not None:
         settings = settings or ColourSettings()
         return rgb_weights(np.array(stack.wavelengths_nm), settings.illuminant, settings.working_space) @ r_total

@@ -117,7 +117,7 @@ def test_rgb_profile_integrates_to_rgb_total():
         integral = np.trapz(prof.R[c] * 2 * np.pi * r, r)
         assert integral == pytest.approx(prof.R_total[c], rel=0.02)
     assert np.all(prof.R >= 0)
-    assert prof.R_total == pytest.approx(skin_total_rgb(SkinParameters(melanin=0.05)), rel=1e-10)
+    assert prof.R_total == pytest.approx(skin_total_rgb(SkinParameters(melanin=0.05), model="multipole"), rel=1e-10)
 
 
 # ----------------------------------------------------------------------------- presets

@@ -1,0 +1,240 @@
+"""Speed against error: every method and setting on one two-layer skin, timed and compared.
+
+Reference case: the default skin preset (``fitzpatrick_iii``) at 450/550/650 nm.
+Errors are relative and the worst over channels:
+
+* ``error_vs_converged``: max |R/R_conv − 1| over radii where R_conv > 1e-4 R_conv(0), and over the
+  totals, against the multipole with the closed-form image sum at tolerance 1e-10;
+* ``error_vs_mc``: max |R_total/R_total,MC − 1| against the largest Monte Carlo run
+  (``profile_error_vs_mc``: the same over radii from 2ℓ to where R falls below 1e-4 of its peak).
+
+Timings are medians of repeated runs in one process (2 cores here).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from .colour_pipeline import delta_e2000
+from .fresnel import boundary_factor
+from .hankel import resample
+from .layers import Layer, Stack
+from .montecarlo import simulate_stack
+from .multipole import slab_profile_images, slab_spectra_truncated
+from .presets import load_library
+from .profile import compute_profile, plan_grid, stack_spectra
+from .hankel import inverse_hankel, value_at_origin
+from .skin import skin_stack
+from .spectral_profile import ColourSettings, skin_total_rgb
+from .stacking import StackSpectra, combine_layers
+
+BENCH_NM = (450.0, 550.0, 650.0)
+
+
+def _median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
+    out, times = None, []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times)), out
+
+
+def homogeneous_equivalent(stack: Stack, depth_mm: float = 1.0) -> Stack:
+    """One semi-infinite layer with σa, σs′ averaged over the top ``depth_mm`` (thickness-weighted)."""
+    z, sa, ss, wsum = 0.0, 0.0, 0.0, 0.0
+    for layer in stack.layers:
+        w = max(0.0, min(layer.thickness_mm, depth_mm - z))
+        sa, ss, wsum, z = sa + w * layer.sigma_a, ss + w * layer.sigma_s_reduced, wsum + w, z + layer.thickness_mm
+        if z >= depth_mm:
+            break
+    top = stack.layers[0]
+    return Stack((Layer.create(sa / wsum, ss / wsum, math.inf, top.eta, "equivalent"),), stack.outside_eta,
+                 stack.outside_eta, stack.channels)
+
+
+def truncated_profile(stack: Stack, r: np.ndarray, n_images: int) -> np.ndarray:
+    """Multipole with 2n + 1 image pairs per finite layer instead of the closed form, same stacking/inversion."""
+    grid = plan_grid(stack, 1e-4)
+    parts = []
+    for i, layer in enumerate(stack.layers):
+        a_t, a_b = stack.boundary_factors(i)
+        args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
+        if layer.is_semi_infinite:
+            from .multipole import slab_spectra
+
+            rd, td, coll = slab_spectra(*args, a_t, a_b, grid.k)
+            ru, tu, _ = slab_spectra(*args, a_b, a_t, grid.k)
+        else:
+            rd, td = slab_spectra_truncated(*args, a_t, a_b, grid.k, n_images)
+            ru, tu = slab_spectra_truncated(*args, a_b, a_t, grid.k, n_images)
+            coll = np.zeros(layer.channels)
+        parts.append(StackSpectra(rd, td, ru, tu, coll))
+    spec = combine_layers(parts)
+    return resample(inverse_hankel(spec.R_down, grid), value_at_origin(spec.R_down, grid), grid, r)
+
+
+def grid_fft_profile(stack: Stack, r: np.ndarray, n: int, h: float) -> np.ndarray:
+    """The classic route: sample each layer's r-space profiles on an N×N grid (spacing h mm, zero-padded ×2),
+    2-D FFT, combine (direction-aware), inverse FFT; read R along the x axis."""
+    m = 2 * n
+    idx = np.fft.fftfreq(m, 1.0 / m) * h
+    rr = np.hypot(idx[:, None], idx[None, :])
+    inside = rr <= n * h / 2
+    out = np.zeros((stack.n_channels, r.size))
+    for c in range(stack.n_channels):
+        parts = []
+        for i, layer in enumerate(stack.layers):
+            a_t, a_b = stack.boundary_factors(i)
+            sa, ss, d = layer.sigma_a[c], layer.sigma_s_reduced[c], layer.thickness_mm
+            fl = rr.ravel()
+            rd, td = slab_profile_images(sa, ss, d, a_t, a_b, fl, 10)
+            ru, tu = slab_profile_images(sa, ss, d, a_b, a_t, fl, 10)
+            spec = [np.fft.fft2(np.where(inside, x.reshape(m, m), 0.0)) * h * h for x in (rd, td, ru, tu)]
+            parts.append(StackSpectra(*(s.ravel()[None, :] for s in spec), np.zeros(1)))
+        comb = combine_layers(parts)
+        prof = np.real(np.fft.ifft2(comb.R_down.reshape(m, m))) / (h * h)
+        xs = idx[: m // 2]
+        out[c] = np.interp(r, xs, prof[: m // 2, 0], right=0.0)
+    return np.maximum(out, 0.0)
+
+
+def _rel(a, b) -> float:
+    return float(np.max(np.abs(np.asarray(a) / np.asarray(b) - 1.0)))
+
+
+def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> list[dict]:
+    """All rows ``{method, setting, time_ms, error_vs_converged, error_vs_mc, …}``."""
+    say = progress or (lambda s: None)
+    reps = 3 if quick else 7
+    preset = load_library().get("fitzpatrick_iii")
+    stack = skin_stack(preset.skin, BENCH_NM)
+    conv = compute_profile(stack, tolerance=1e-10)
+    r = conv.r_mm
+    keep = conv.R > 1e-4 * conv.R[:, :1]
+    ell_min = min(float(layer.mean_free_path.min()) for layer in stack.layers)
+    r_end = float(r[keep.all(axis=0)].max())
+    r_mc = np.geomspace(2 * ell_min, r_end, 10)
+    photons_ref = 100_000 if quick else 1_000_000
+    say(f"Monte Carlo reference, {photons_ref} photons × 3 channels")
+    simulate_stack(stack, 64, [0.0])  # compile outside the timings
+    t0 = time.perf_counter()
+    mc = simulate_stack(stack, photons_ref, r_mc, seed=2026)
+    mc_ms = (time.perf_counter() - t0) * 1e3
+    conv_mc = compute_profile(stack, r_mc, tolerance=1e-10)
+    rows: list[dict] = []
+
+    def add(method: str, setting: str, ms: float, R: np.ndarray | None, R_total: np.ndarray, r_vals=None, **extra):
+        err_c = _rel(R_total, conv.R_total)
+        if R is not None:
+            err_c = max(err_c, float(np.max(np.abs(R[keep] / conv.R[keep] - 1))))
+        row = {"method": method, "setting": setting, "time_ms": ms, "error_vs_converged": err_c,
+               "error_vs_mc": _rel(R_total, mc.R_total)}
+        if r_vals is not None:
+            row["profile_error_vs_mc"] = _rel(r_vals, mc.R)
+        row.update(extra)
+        rows.append(row)
+        say(f"{method:<24}{setting:<28}{ms:10.2f} ms   err_conv {err_c:9.2e}   err_mc {row['error_vs_mc']:9.2e}")
+
+    # dipole: the stack replaced by one semi-infinite layer (thickness-weighted over the top 1 mm)
+    eq = homogeneous_equivalent(stack)
+    ms, p = _median_ms(lambda: compute_profile(eq, r, model="dipole"), reps)
+    add("dipole", "homogeneous top 1 mm", ms, p.R, p.R_total, compute_profile(eq, r_mc, model="dipole").R)
+    # multipole, closed form at several tolerances (k-grid sizes)
+    for tol in (1e-2, 1e-3, 1e-4, 1e-6):
+        ms, p = _median_ms(lambda: compute_profile(stack, r, tolerance=tol), reps)
+        add("multipole", f"closed form, tol {tol:g} (n_k {p.grid['n_k']})", ms, p.R, p.R_total,
+            compute_profile(stack, r_mc, tolerance=tol).R)
+    ms, p = _median_ms(lambda: compute_profile(stack, r, combine="symmetric"), reps)
+    add("multipole", "symmetric stacking (D&J 2005)", ms, p.R, p.R_total,
+        compute_profile(stack, r_mc, combine="symmetric").R)
+    # multipole with a fixed number of image pairs
+    for n_img in (0, 1, 2, 5, 10):
+        ms, R = _median_ms(lambda: truncated_profile(stack, r, n_img), reps)
+        tot = stack_spectra(stack, np.array([0.0])).R_down[:, 0]  # not used: totals from the truncated spectra below
+        grid0 = np.array([0.0])
+        parts = []
+        for i, layer in enumerate(stack.layers):
+            a_t, a_b = stack.boundary_factors(i)
+            args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
+            if layer.is_semi_infinite:
+                from .multipole import slab_spectra
+
+                rd, td, coll = slab_spectra(*args, a_t, a_b, grid0)
+                ru, tu, _ = slab_spectra(*args, a_b, a_t, grid0)
+            else:
+                rd, td = slab_spectra_truncated(*args, a_t, a_b, grid0, n_img)
+                ru, tu = slab_spectra_truncated(*args, a_b, a_t, grid0, n_img)
+                coll = np.zeros(layer.channels)
+            parts.append(StackSpectra(rd, td, ru, tu, coll))
+        tot = combine_layers(parts).R_down[:, 0]
+        add("multipole", f"{2 * n_img + 1} image pairs", ms, R, tot, truncated_profile(stack, r_mc, n_img))
+    # naive 2-D grid FFT stacking (baseline)
+    for n, h in ((128, 0.04), (256, 0.02)) if quick else ((128, 0.04), (256, 0.02), (512, 0.02), (1024, 0.01)):
+        ms, R = _median_ms(lambda: grid_fft_profile(stack, r, n, h), max(1, reps // 2))
+        r_tot = np.array([np.trapz(R[c] * 2 * np.pi * r, r) for c in range(3)])
+        add("2D grid FFT", f"N={n}, h={h} mm (extent {n * h:g} mm)", ms, R, r_tot, grid_fft_profile(stack, r_mc, n, h))
+    # spectral sampling and the RGB shortcut (error of the RGB total against 1 nm sampling)
+    ref_rgb = skin_total_rgb(preset.skin, ColourSettings(1.0))
+    for label, cs in (("5 nm", ColourSettings(5.0)), ("20 nm (default)", ColourSettings(20.0)),
+                      ("40 nm", ColourSettings(40.0)), ("RGB shortcut", ColourSettings(rgb_shortcut=True))):
+        from .spectral_profile import skin_profile
+
+        ms, (rgb_prof, _) = _median_ms(lambda: skin_profile(preset.skin, settings=cs), reps)
+        err = _rel(rgb_prof.R_total, ref_rgb)
+        rows.append({"method": "spectral sampling", "setting": label, "time_ms": ms, "error_vs_converged": err,
+                     "error_vs_mc": None, "delta_e2000": float(delta_e2000(rgb_prof.R_total, ref_rgb))})
+        say(f"{'spectral sampling':<24}{label:<28}{ms:10.2f} ms   err_rgb {err:9.2e}")
+    # Monte Carlo at several photon counts
+    for photons in (10_000, 100_000) if quick else (10_000, 100_000, 300_000):
+        t0 = time.perf_counter()
+        m = simulate_stack(stack, photons, r_mc, seed=7)
+        ms = (time.perf_counter() - t0) * 1e3
+        add("Monte Carlo", f"{photons} photons", ms, None, m.R_total, m.R)
+    rows.append({"method": "Monte Carlo", "setting": f"{photons_ref} photons (reference)", "time_ms": mc_ms,
+                 "error_vs_converged": _rel(mc.R_total, conv.R_total), "error_vs_mc": 0.0,
+                 "R_total_se_rel": float(np.max(mc.R_total_se / mc.R_total))})
+    rows[-1]["profile_error_vs_mc"] = 0.0
+    # model error of the converged multipole against MC
+    rows.append({"method": "multipole", "setting": "converged (tol 1e-10)", "time_ms": float("nan"),
+                 "error_vs_converged": 0.0, "error_vs_mc": _rel(conv.R_total, mc.R_total),
+                 "profile_error_vs_mc": _rel(conv_mc.R, mc.R)})
+    return rows
+
+
+def pareto_plot(rows: list[dict], path: str) -> None:
+    """Log–log time against error (vs converged and vs MC), Pareto front of each marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for ax, key in zip(axes, ("error_vs_converged", "error_vs_mc")):
+        pts = [(r["time_ms"], r[key], r) for r in rows if r.get(key) and np.isfinite(r["time_ms"]) and r[key] > 0]
+        methods = sorted({p[2]["method"] for p in pts})
+        for mth in methods:
+            xs = [p[0] for p in pts if p[2]["method"] == mth]
+            ys = [p[1] for p in pts if p[2]["method"] == mth]
+            ax.scatter(xs, ys, label=mth, s=30)
+        front, best = [], math.inf
+        for t, e, _ in sorted(pts, key=lambda p: p[0]):
+            if e < best:
+                front.append((t, e))
+                best = e
+        if front:
+            ax.step(*zip(*front), where="post", color="k", lw=1, alpha=0.6, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("median time (ms, 2 cores)")
+        ax.set_ylabel(key.replace("_", " "))
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Multilayer Skin: speed against error (fitzpatrick_iii, 450/550/650 nm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
