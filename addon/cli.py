@@ -360,6 +360,37 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- accuracy
+def _add_accuracy(sub) -> None:
+    p = sub.add_parser("accuracy", help="model error vs the Monte Carlo for every skin preset (README table)")
+    p.add_argument("--photons", type=int, default=200_000, help="photons per case (default 200000)")
+    p.add_argument("--presets", metavar="A,B", help="comma-separated preset names (default: all skin presets)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_accuracy)
+
+
+def _cmd_accuracy(args) -> int:
+    from .accuracy import accuracy_rows, summary
+
+    names = [n.strip() for n in args.presets.split(",")] if args.presets else None
+    rows = accuracy_rows(args.photons, names, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    summ = summary(rows)
+
+    def pct(v):
+        return "—" if v is None else f"{100 * v:.1f} %"
+
+    def table() -> str:
+        out = ["| model | stacking | MC anisotropy | max total error | mean total error | max R(r) error | median R(r) error |",
+               "|---|---|---|---|---|---|---|"]
+        out += [f"| {s['model']} | {s['combine']} | g = {s['g']:g} | {pct(s['max_total_error'])} | "
+                f"{pct(s['mean_total_error'])} | {pct(s['max_profile_error'])} | {pct(s['median_profile_error'])} |"
+                for s in summ]
+        return "\n".join(out) + "\n"
+
+    _emit({"rows": rows, "summary": summ}, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- spectral-error
 def _add_spectral_error(sub) -> None:
     p = sub.add_parser("spectral-error", help="ΔE2000 and cost of spectral sampling steps over the skin presets")
@@ -392,7 +423,7 @@ def _cmd_spectral_error(args) -> int:
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_bench, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:
