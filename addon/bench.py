@@ -174,8 +174,8 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         tot = combine_layers(parts).R_down[:, 0]
         add("multipole", f"{2 * n_img + 1} image pairs", ms, R, tot, truncated_profile(stack, r_mc, n_img))
     # naive 2-D grid FFT stacking (baseline)
-    for n, h in ((128, 0.04), (256, 0.02)) if quick else ((128, 0.04), (256, 0.02), (512, 0.02), (1024, 0.01)):
-        ms, R = _median_ms(lambda: grid_fft_profile(stack, r, n, h), max(1, reps // 2))
+    for n, h in ((128, 0.04), (256, 0.02)) if quick else ((128, 0.04), (256, 0.02), (256, 0.08), (512, 0.04)):
+        ms, R = _median_ms(lambda: grid_fft_profile(stack, r, n, h), 1)
         r_tot = np.array([np.trapz(R[c] * 2 * np.pi * r, r) for c in range(3)])
         add("2D grid FFT", f"N={n}, h={h} mm (extent {n * h:g} mm)", ms, R, r_tot, grid_fft_profile(stack, r_mc, n, h))
     # spectral sampling and the RGB shortcut (error of the RGB total against 1 nm sampling)

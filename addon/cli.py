@@ -265,6 +265,52 @@ def _cmd_presets(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- bake
+def _add_bake(sub) -> None:
+    from .bake import DEFAULT_FIT_TOLERANCE, DEFAULT_MAX_LOBES
+    from .profile import BEST_MODEL
+
+    p = sub.add_parser("bake", help="fit Cycles random-walk values (Base Color, Radius) to a layered profile")
+    p.add_argument("--stack", metavar="FILE.toml", help="stack file (3 RGB channels, or wavelengths_nm)")
+    add_skin_options(p)
+    add_colour_options(p)
+    p.add_argument("--blender-version", default="5.0", metavar="X.Y", help="Blender whose semantics to write (5.0)")
+    p.add_argument("--method", help="RANDOM_WALK | RANDOM_WALK_SKIN (default: whichever fits better)")
+    p.add_argument("--max-lobes", type=int, default=DEFAULT_MAX_LOBES, help=f"lobes at most ({DEFAULT_MAX_LOBES})")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_FIT_TOLERANCE,
+                   help=f"target max CDF error, fraction of the channel's energy ({DEFAULT_FIT_TOLERANCE:g})")
+    p.add_argument("--model", default=BEST_MODEL, help=f"target profile model ({BEST_MODEL})")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_bake)
+
+
+def _cmd_bake(args) -> int:
+    from .bake import bake
+
+    kind, source, preset = resolve_source(args)
+    res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
+               tolerance=args.tolerance, model=args.model, settings=colour_settings(args))
+    payload = res.to_json()
+    if preset is not None:
+        payload["preset"] = preset.name
+
+    def table() -> str:
+        out = [f"Blender {res.blender_version} ({res.semantics}), {res.method}, {res.n_lobes} lobe(s), "
+               f"target model {res.model}, {res.timing_ms:.0f} ms"]
+        for i, lobe in enumerate(res.lobes):
+            out.append(f"lobe {i + 1}: weight {lobe['weight']:.3f}  Base Color "
+                       + " ".join(f"{x:.4f}" for x in lobe["base_color"]) + "  Radius (mm) "
+                       + " ".join(f"{x:.4g}" for x in lobe["radius_mm"]) + f"  IOR {lobe['ior']:g}")
+        for e, t, c in zip(res.fit_error, res.target_R_total, res.cycles_R_total):
+            out.append(f"  {e['channel']}: target total {t:.4f}, Cycles {c:.4f}, max CDF error "
+                       f"{e['max_cdf_error']:.3f}")
+        out += [f"warning: {w}" for w in res.warnings]
+        return "\n".join(out) + "\n"
+
+    _emit(payload, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- reference
 def _add_reference(sub) -> None:
     p = sub.add_parser("reference", help="layered Monte Carlo reference (MCML physics) of a stack")
@@ -423,7 +469,7 @@ def _cmd_spectral_error(args) -> int:
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:

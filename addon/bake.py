@@ -1,0 +1,145 @@
+"""Bake a layered profile into Cycles random-walk values (Base Color, Radius, …) for a Blender version.
+
+physics (target profile, RGB, mm) → :mod:`.fit` against the measured Cycles response
+(:mod:`.cycles_model`) → values per lobe, converted to the Blender version's semantics.
+Nothing here imports bpy; :mod:`nodes.skin_group` writes the result into a node group.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cycles_model import METHODS, calibration, semantics, to_version
+from .errors import InputError
+from .fit import FitResult, comparison_radii, fit_lobes, target_cdf
+from .layers import Stack
+from .profile import BEST_MODEL, Profile, compute_profile
+from .skin import SkinParameters
+from .spectral_profile import ColourSettings, skin_profile, to_rgb_profile
+from .colour_pipeline import rgb_weights
+
+DEFAULT_FIT_TOLERANCE = 0.03
+DEFAULT_MAX_LOBES = 3
+#: Radii (mm) of the fine grid the target CDF is integrated on.
+FINE_RADII = 480
+
+
+@dataclass
+class BakeResult:
+    blender_version: str
+    method: str
+    lobes: list[dict]
+    cycles_R_total: list[float]
+    target_R_total: list[float]
+    fit_error: list[dict]
+    warnings: list[str]
+    model: str
+    semantics: str
+    n_lobes: int
+    timing_ms: float
+    fit: FitResult | None = field(default=None, repr=False)
+    target: Profile | None = field(default=None, repr=False)
+
+    def to_json(self) -> dict:
+        return {
+            "blender_version": self.blender_version,
+            "method": self.method,
+            "lobes": self.lobes,
+            "cycles_R_total": self.cycles_R_total,
+            "target_R_total": self.target_R_total,
+            "fit_error": self.fit_error,
+            "warnings": self.warnings,
+            "model": self.model,
+            "semantics": self.semantics,
+            "n_lobes": self.n_lobes,
+            "timing_ms": self.timing_ms,
+        }
+
+
+def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSettings | None = None,
+               combine: str = "aware") -> tuple[Profile, list[str]]:
+    """The RGB target profile on a fine radial grid, plus notes about model fallbacks."""
+    notes = []
+    settings = settings or ColourSettings()
+    if kind == "stack" and model == "multipole-ad" and len({layer.eta for layer in source.layers}) > 1:
+        notes.append("multipole-ad needs one refractive index for all layers; used the multipole")
+        model = "multipole"
+
+    def profile_at(r):
+        if kind == "skin":
+            return skin_profile(source, r, settings=settings, model=model, combine=combine)[0]
+        prof = compute_profile(source, r, model=model, combine=combine)
+        if source.wavelengths_nm is not None:
+            prof = to_rgb_profile(prof, rgb_weights(np.array(source.wavelengths_nm), settings.illuminant,
+                                                    settings.working_space))
+        elif source.n_channels != 3:
+            raise InputError(f"baking needs 3 channels (R, G, B) or wavelengths_nm, got {source.n_channels}",
+                             where="--stack")
+        return prof
+
+    coarse = profile_at(None)
+    r_end = float(coarse.r_mm[-1])
+    fine = np.concatenate([[0.0], np.geomspace(min(1e-4, r_end / 1e4), r_end, FINE_RADII - 1)])
+    return profile_at(fine), notes
+
+
+def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
+         max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
+         settings: ColourSettings | None = None) -> BakeResult:
+    """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
+
+    ``method=None`` tries both random-walk methods and keeps the better fit.
+    """
+    t0 = time.perf_counter()
+    sem = semantics(blender_version)
+    if method is not None and method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}", where="--method")
+    if not (isinstance(max_lobes, int) and 1 <= max_lobes <= 4):
+        raise InputError(f"must be an integer in 1–4, got {max_lobes!r}", where="--max-lobes")
+    if not (0 < tolerance <= 1):
+        raise InputError(f"fit tolerance must be in (0, 1], got {tolerance!r}", where="--tolerance")
+    target, warnings = rgb_target(source, kind, model, settings)
+    totals = target.R_total
+    if np.any(totals <= 0):
+        raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
+    cdf = target_cdf(target.r_mm, target.R)
+    cdf *= (totals / np.maximum(cdf[:, -1], 1e-300))[:, None]  # tail beyond the grid (< tolerance) folded in
+    radii = comparison_radii(target.r_mm, cdf, totals)
+    tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
+    cal = calibration()
+    best = None
+    for m in ([method] if method else list(METHODS)):
+        resp = cal[m]
+        previous = None
+        for n in range(1, max_lobes + 1):
+            fit = fit_lobes(resp, totals, radii, tc, n)
+            score = float(fit.max_cdf_error.max())
+            if best is None or score < best[2] - 1e-4:
+                best = (m, fit, score)
+            if score <= tolerance or (previous is not None and score > 0.9 * previous):
+                break  # within tolerance, or another lobe no longer pays (the walk's near-field cusp is shared)
+            previous = score
+    m, fit, score = best
+    if score > tolerance:
+        warnings.append(f"fit error {score:.3f} exceeds the tolerance {tolerance:g} with up to {max_lobes} lobe(s)")
+    for c, name in enumerate("RGB"):
+        if not fit.reachable[c]:
+            rng = cal[m].total
+            warnings.append(f"channel {name}: target total {totals[c]:.4f} is outside what {m} can render "
+                            f"({rng.min():.3f}–{rng.max():.3f}); baked the nearest reachable value")
+    warnings += list(sem.notes)
+    ior = float(source.eta if kind == "skin" else source.layers[0].eta)
+    lobes = []
+    for lobe in fit.lobes:
+        color, radius = to_version(m, lobe.albedo, lobe.radius_mm, sem)
+        lobes.append({"weight": float(lobe.weight), "base_color": [float(x) for x in color],
+                      "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
+    errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
+               "total_error": float(fit.total_error[c])} for c in range(3)]
+    return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for[m], lobes,
+                      [float(x) for x in fit.cycles_total], [float(x) for x in totals], errors, warnings, model,
+                      sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target)

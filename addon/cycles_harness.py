@@ -1,0 +1,189 @@
+"""Headless Cycles measurements of subsurface scattering (needs bpy; imported lazily).
+
+The radial-CDF recipe of blender.md §2: a thick slab lit by a sun of strength π
+through a black annulus occluder with a hole of radius a just above the
+surface (invisible to the camera), and a tiny orthographic camera on the beam
+axis. By reciprocity the pixel value is C(a) = ∫₀^a R(r) 2πr dr, the energy the
+subsurface lobe returns within radius a. Without the occluder the pixel is the
+total diffuse reflectance. One point costs about 0.5 s at 4096 samples (±0.001).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Slab size (scene units) and offset of the measurement axis from the mesh diagonal (blender.md §2.2 pitfall 1).
+SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET = 400.0, 100.0, (37.3, 11.1)
+
+
+def _bpy():
+    import bpy
+
+    return bpy
+
+
+def reset_scene(samples: int = 4096, seed: int = 0):
+    """Empty scene set up for measurements: Cycles CPU, no denoise/adaptive/clamps, box filter."""
+    bpy = _bpy()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    cy = sc.cycles
+    cy.device = "CPU"
+    cy.samples = samples
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = False
+    cy.sample_clamp_direct = 0.0
+    cy.sample_clamp_indirect = 0.0
+    cy.seed = seed
+    cy.use_animated_seed = False
+    cy.pixel_filter_type = "BOX"
+    cy.filter_width = 1.0
+    cy.max_bounces = 4
+    sc.view_settings.view_transform = "Standard"
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    sc.render.image_settings.color_depth = "32"
+    world = bpy.data.worlds.new("black")
+    world.color = (0, 0, 0)
+    sc.world = world
+    return sc
+
+
+def _box(name: str, size: float, depth: float, offset: tuple[float, float]):
+    bpy = _bpy()
+    import bmesh
+
+    mesh = bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    for v in bm.verts:
+        v.co.x = v.co.x * size - offset[0]
+        v.co.y = v.co.y * size - offset[1]
+        v.co.z = (v.co.z - 0.5) * depth
+    bm.to_mesh(mesh)
+    bm.free()
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 512):
+    bpy = _bpy()
+    ang = np.linspace(0, 2 * math.pi, segments, endpoint=False)
+    verts = [(inner * math.cos(t), inner * math.sin(t), z) for t in ang] + [
+        (outer * math.cos(t), outer * math.sin(t), z) for t in ang]
+    faces = [(i, (i + 1) % segments, segments + (i + 1) % segments, segments + i) for i in range(segments)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.visible_camera = False
+    mat = bpy.data.materials.new(name + "_black")
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (0, 0, 0, 1)
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    obj.data.materials.append(mat)
+    return obj
+
+
+def sss_node_material(name: str, method: str, albedo, radius, ior: float = 1.4, roughness: float = 1.0,
+                      anisotropy: float = 0.0):
+    """A material whose surface is one Subsurface Scattering node (no specular layer)."""
+    bpy = _bpy()
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    sss = nt.nodes.new("ShaderNodeSubsurfaceScattering")
+    sss.falloff = method
+    set_sss_inputs(sss, albedo, radius, ior, roughness, anisotropy)
+    nt.links.new(sss.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def _input(node, name: str):
+    for sock in node.inputs:  # by iteration: unavailable sockets raise KeyError on lookup (blender.md §2.2)
+        if sock.name == name:
+            return sock
+    raise KeyError(name)
+
+
+def set_sss_inputs(node, albedo, radius, ior, roughness, anisotropy) -> None:
+    a = tuple(float(x) for x in np.broadcast_to(albedo, 3))
+    r = tuple(float(x) for x in np.broadcast_to(radius, 3))
+    _input(node, "Color").default_value = (*a, 1.0)
+    _input(node, "Scale").default_value = 1.0
+    _input(node, "Radius").default_value = r
+    _input(node, "IOR").default_value = ior
+    _input(node, "Roughness").default_value = roughness
+    _input(node, "Anisotropy").default_value = anisotropy
+
+
+@dataclass
+class CdfRig:
+    """A reusable measurement scene: change the material inputs and the hole radius between renders."""
+
+    scene: object
+    slab: object
+    material: object
+    occluder: object | None
+    path: str
+
+    def render(self) -> np.ndarray:
+        """Mean RGB of the 4×4 pixels (the CDF at the current hole radius, or the total without occluder)."""
+        bpy = _bpy()
+        self.scene.render.filepath = self.path
+        bpy.ops.render.render(write_still=True)
+        return read_exr_mean(self.path)
+
+    def set_hole(self, a: float | None) -> None:
+        bpy = _bpy()
+        if self.occluder is not None:
+            mesh = self.occluder.data
+            bpy.data.objects.remove(self.occluder)
+            bpy.data.meshes.remove(mesh)
+            self.occluder = None
+        if a is not None:
+            self.occluder = _annulus("occluder", a, 4.0 * SLAB_SIZE, 1e-4)
+
+
+def cdf_rig(make_material, samples: int = 4096, seed: int = 0) -> CdfRig:
+    """Build the measurement scene; ``make_material()`` is called after the reset and gives the slab's material."""
+    bpy = _bpy()
+    sc = reset_scene(samples, seed)
+    sc.render.resolution_x = sc.render.resolution_y = 4
+    slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
+    material = make_material()
+    slab.data.materials.append(material)
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 0.002
+    cam = bpy.data.objects.new("cam", cam_data)
+    cam.location = (0, 0, 50)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    sun_data = bpy.data.lights.new("sun", "SUN")
+    sun_data.energy = math.pi
+    sun_data.angle = 0.0
+    sun = bpy.data.objects.new("sun", sun_data)
+    sc.collection.objects.link(sun)
+    path = os.path.join(tempfile.mkdtemp(prefix="mls_cdf_"), "cdf.exr")
+    return CdfRig(sc, slab, material, None, path)
+
+
+def read_exr_mean(path: str) -> np.ndarray:
+    """Mean RGB of an EXR (OpenImageIO)."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise OSError(f"cannot read {path}: {oiio.geterror()}")
+    px = inp.read_image(format="float")
+    inp.close()
+    return np.asarray(px, dtype=float)[..., :3].reshape(-1, 3).mean(axis=0)

@@ -1,0 +1,171 @@
+"""What Cycles does with Subsurface Base Color and Radius, per Blender version.
+
+Cycles 4.0–5.1 (``RANDOM_WALK``; ``RANDOM_WALK_LEGACY`` in 5.2+) walks a
+homogeneous medium with σt = 4π / (r (1 − g)) and a single-scattering albedo
+from an atan fit of Base Color that saturates near A ≈ 0.92; ``RANDOM_WALK_SKIN``
+reads r as the dipole diffusion length 1/σtr and Color as the dipole total
+reflectance at the Subsurface IOR. Blender 5.2 LTS's new ``RANDOM_WALK`` drops
+the 1/(4π) (σt = 1/r) and inverts Base Color with van de Hulst's formula
+(blender.md §1.5, physics.md §6.4; Cycles ``bssrdf.h``,
+``subsurface_random_walk.h``).
+
+Rather than re-implementing the walk, the response of 4.2–5.1 is *measured*:
+``data/cycles_calibration.json`` holds, per method and Base Color A, the
+rendered total and radial CDF C(a)/r-scaled, made by
+``scripts/calibrate_cycles.py`` with the radial-CDF recipe. The profile is
+scale-free in the radius, so C(a; A, r) = C(a/r; A, 1). The 5.2 semantics are
+derived from the same table: the walk is the same for the same (σt, α), so a
+legacy lobe (A, r) becomes (A′, r/4π) with A′ the van de Hulst albedo of the
+legacy fit's α.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+DATA = Path(__file__).resolve().parent / "data" / "cycles_calibration.json"
+METHODS = ("RANDOM_WALK", "RANDOM_WALK_SKIN")
+#: Oldest Blender the extension supports (blender_manifest.toml).
+MIN_VERSION = (4, 2)
+
+
+@dataclass(frozen=True)
+class Semantics:
+    """How one Blender version reads the SSS inputs."""
+
+    version: tuple[int, int]
+    name: str  # "legacy-4pi" (4.2–5.1) or "mfp-vdh" (5.2+)
+    enum_for: dict  # our method → the enum value to write
+    notes: tuple[str, ...]
+
+
+def parse_version(text) -> tuple[int, int]:
+    if isinstance(text, (tuple, list)):
+        return int(text[0]), int(text[1])
+    parts = str(text).strip().split(".")
+    try:
+        return int(parts[0]), int(parts[1] if len(parts) > 1 else 0)
+    except ValueError:
+        raise InputError(f"expected a version like 4.2 or 5.0, got {text!r}", where="--blender-version") from None
+
+
+def semantics(version) -> Semantics:
+    """Semantics of ``version`` (e.g. ``"5.0"`` or ``bpy.app.version``)."""
+    v = parse_version(version)
+    if v < MIN_VERSION:
+        raise InputError(f"Blender {v[0]}.{v[1]} is older than the supported 4.2", where="--blender-version")
+    notes = []
+    if v < (4, 4):
+        notes.append("Blender 4.2/4.3 turn SSS into diffuse for radii under a quarter pixel (small or distant objects)")
+    if v < (5, 0):
+        notes.append("before 5.0 every BSSRDF reached after a diffuse bounce becomes diffuse (indirect light is darker)")
+    if v >= (5, 2):
+        return Semantics(v, "mfp-vdh", {"RANDOM_WALK": "RANDOM_WALK", "RANDOM_WALK_SKIN": "RANDOM_WALK_SKIN"},
+                         tuple(notes + ["5.2+: radius is the mean free path and Base Color uses the van de Hulst "
+                                        "inversion; values converted from the 4.x calibration"]))
+    return Semantics(v, "legacy-4pi", {"RANDOM_WALK": "RANDOM_WALK", "RANDOM_WALK_SKIN": "RANDOM_WALK_SKIN"},
+                     tuple(notes))
+
+
+# ----------------------------------------------------------------------------- Cycles' albedo maps
+def _poly(coeffs, g):
+    return sum(c * g**i for i, c in enumerate(coeffs))
+
+
+def atan_fit_albedo(A: np.ndarray, g: float = 0.0) -> np.ndarray:
+    """Single-scattering albedo Cycles 3.0–5.1 derive from Base Color A (``subsurface_random_walk_remap``)."""
+    a = _poly([1.8260523782, -1.28451056436, -1.79904629312, 9.19393289202, -22.8215585862, 32.0234874259,
+               -23.6264803333, 7.21067002658], g)
+    b = 4.98511194385 + 0.127355959438 * math.exp(_poly([0, 31.1491581433, -201.847017512, 841.576016723,
+                                                           -2018.09288505, 2731.71560286, -1935.41424244,
+                                                           559.009054474], g))
+    c = _poly([1.09686102424, -0.394704063468, 1.05258115941, -8.83963712726, 28.8643230661, -46.8802913581,
+               38.5402837518, -12.7181042538], g)
+    d = _poly([0.496310210422, 0.360146581622, -2.15139309747, 17.8896899217, -55.2984010333, 82.065982243,
+               -58.5106008578, 15.8478295021], g)
+    e = 4.23190299701 + 0.00310603949088 * math.exp(_poly([0, 76.7316253952, -594.356773233, 2448.8834203,
+                                                             -5576.68528998, 7116.60171912, -4763.54467887,
+                                                             1303.5318055], g))
+    f = _poly([2.40602999408, -2.51814844609, 9.18494908356, -79.2191708682, 259.082868209, -403.613804597,
+               302.85712436, -87.4370473567], g)
+    A = np.clip(np.asarray(A, dtype=float), 0.0, 1.0)
+    blend = A**0.25
+    alpha = (1 - blend) * a * np.arctan(b * A) ** c + blend * d * np.arctan(e * A) ** f
+    return np.clip(alpha, 0.0, 0.999999)
+
+
+def van_de_hulst_color(alpha: np.ndarray, g: float = 0.0) -> np.ndarray:
+    """Base Color that Blender 5.2's van de Hulst inversion maps to single-scattering albedo α."""
+    s = np.sqrt((1 - np.asarray(alpha, dtype=float)) / (1 - g * np.asarray(alpha, dtype=float)))
+    return (1 - s) * (1 - 0.139 * s) / (1 + 1.17 * s)
+
+
+# ----------------------------------------------------------------------------- measured response
+@dataclass
+class Response:
+    """Measured response of one method: totals T(A) and CDF C(a/r; A) on a grid (bilinear in A, ln a/r)."""
+
+    method: str
+    albedo: np.ndarray  # (nA,)
+    a_over_r: np.ndarray  # (nr,)
+    cdf: np.ndarray  # (nA, nr) energy within a/r, per unit entering flux
+    total: np.ndarray  # (nA,)
+    meta: dict
+
+    def total_at(self, A) -> np.ndarray:
+        return np.interp(A, self.albedo, self.total)
+
+    def cdf_at(self, A, a_over_r) -> np.ndarray:
+        """C(a/r; A) for scalar A and an array of a/r (0 below the grid, the total above)."""
+        A = float(np.clip(A, self.albedo[0], self.albedo[-1]))
+        i = int(np.clip(np.searchsorted(self.albedo, A) - 1, 0, self.albedo.size - 2))
+        t = (A - self.albedo[i]) / (self.albedo[i + 1] - self.albedo[i])
+        rows = np.vstack([self.cdf[i], self.cdf[i + 1]])
+        tot = np.array([self.total[i], self.total[i + 1]])
+        x = np.log(np.maximum(np.asarray(a_over_r, dtype=float), 1e-300))
+        xs = np.log(self.a_over_r)
+        vals = []
+        for row, T in zip(rows, tot):
+            grid_x = np.concatenate([[xs[0] - 8.0], xs, [xs[-1] + 1.0]])
+            grid_y = np.concatenate([[0.0], row, [T]])
+            vals.append(np.interp(x, grid_x, grid_y, left=0.0, right=T))
+        return (1 - t) * vals[0] + t * vals[1]
+
+    def albedo_for_total(self, target: float) -> tuple[float, bool]:
+        """Base Color whose rendered total is ``target``; (A, reachable)."""
+        tot = np.maximum.accumulate(self.total)
+        if target >= tot[-1]:
+            return float(self.albedo[np.argmax(tot >= tot[-1] - 1e-12)]), target <= tot[-1] + 1e-3
+        if target <= tot[0]:
+            return float(self.albedo[0]), target >= tot[0] - 1e-3
+        return float(np.interp(target, tot, self.albedo)), True
+
+
+@lru_cache(maxsize=1)
+def calibration(path: str = str(DATA)) -> dict[str, Response]:
+    """The shipped calibration table (see ``scripts/calibrate_cycles.py``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("missing Cycles calibration table; run scripts/calibrate_cycles.py", where=str(p))
+    data = json.loads(p.read_text())
+    out = {}
+    for method, d in data["methods"].items():
+        out[method] = Response(method, np.array(d["albedo"]), np.array(d["a_over_r"]), np.array(d["cdf"]),
+                               np.array(d["total"]), {k: v for k, v in data.items() if k != "methods"})
+    return out
+
+
+def to_version(method: str, albedo: np.ndarray, radius_mm: np.ndarray, sem: Semantics, g: float = 0.0):
+    """Convert values fitted with the 4.x calibration to what ``sem``'s Blender needs for the same walk."""
+    if sem.name == "legacy-4pi" or method == "RANDOM_WALK_SKIN":
+        return np.asarray(albedo, float), np.asarray(radius_mm, float)
+    alpha = atan_fit_albedo(albedo, g)
+    return van_de_hulst_color(alpha, g), np.asarray(radius_mm, float) / (4 * math.pi)

@@ -1,0 +1,131 @@
+"""Fit Cycles random-walk lobes to a target radial profile.
+
+Per channel the target is the layered profile's radial CDF C_t(a) = ∫₀^a R 2πr dr
+(per unit entering flux). A lobe (Base Color A, radius r) renders
+C(a) = C_cal(a/r; A) (measured, :mod:`.cycles_model`). One lobe per channel
+matches the total exactly (A from the inverted total curve) and chooses r to
+minimise the largest CDF difference. N lobes mix through Mix Shader factors,
+which are one number per lobe for all channels, so weights are shared across
+channels while colour and radius are per channel; they are fitted jointly by
+least squares with the total as a stiff constraint. The error reported is the
+maximum |C − C_t| / R_t over radii (so 0.05 = 5 % of the channel's energy
+misplaced at worst) and the relative error of the total.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from .cycles_model import Response
+
+#: Normalised target CDF range the fit looks at (ignores the first 1 % and the last 0.5 %).
+CDF_RANGE = (0.01, 0.995)
+N_POINTS = 28
+
+
+@dataclass
+class Lobe:
+    weight: float
+    albedo: np.ndarray  # (C,)
+    radius_mm: np.ndarray  # (C,)
+
+
+@dataclass
+class FitResult:
+    lobes: list[Lobe]
+    cycles_total: np.ndarray  # (C,) expected rendered total of the mixture
+    max_cdf_error: np.ndarray  # (C,)
+    total_error: np.ndarray  # (C,)
+    reachable: np.ndarray  # (C,) bool
+    radii_mm: np.ndarray  # (C, N_POINTS) where the CDF was compared
+    target_cdf: np.ndarray  # (C, N_POINTS)
+    fitted_cdf: np.ndarray  # (C, N_POINTS)
+
+
+def target_cdf(r_mm: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Cumulative ∫₀^r R 2πr′ dr′ (C, Nr) of profiles sampled on r_mm (first radius 0)."""
+    integrand = R * 2 * np.pi * r_mm
+    steps = 0.5 * (integrand[:, 1:] + integrand[:, :-1]) * np.diff(r_mm)
+    return np.concatenate([np.zeros((R.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
+
+
+def comparison_radii(r_mm: np.ndarray, cdf: np.ndarray, total: np.ndarray) -> np.ndarray:
+    """Per channel, N_POINTS log-spaced radii spanning CDF_RANGE of the normalised target."""
+    out = np.zeros((cdf.shape[0], N_POINTS))
+    for c in range(cdf.shape[0]):
+        u = cdf[c] / total[c]
+        lo = np.interp(CDF_RANGE[0], u, r_mm)
+        hi = np.interp(CDF_RANGE[1], u, r_mm)
+        out[c] = np.geomspace(max(lo, 1e-5), max(hi, 2 * max(lo, 1e-5)), N_POINTS)
+    return out
+
+
+def _one_lobe(resp: Response, total: float, radii: np.ndarray, tc: np.ndarray):
+    A, ok = resp.albedo_for_total(total)
+
+    def err(log_r):
+        return float(np.max(np.abs(resp.cdf_at(A, radii / np.exp(log_r)) - tc)) / total)
+
+    grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
+    vals = [err(x) for x in grid]
+    i = int(np.argmin(vals))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    res = optimize.minimize_scalar(err, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
+    return A, float(np.exp(res.x)), ok
+
+
+def fit_lobes(resp: Response, totals: np.ndarray, radii: np.ndarray, tcdf: np.ndarray, n_lobes: int) -> FitResult:
+    """Fit ``n_lobes`` lobes to per-channel target CDFs ``tcdf`` at ``radii`` (C, P) with totals (C,)."""
+    C = totals.size
+    singles = [_one_lobe(resp, float(totals[c]), radii[c], tcdf[c]) for c in range(C)]
+    A1 = np.array([s[0] for s in singles])
+    r1 = np.array([s[1] for s in singles])
+    reachable = np.array([s[2] for s in singles])
+    if n_lobes == 1:
+        lobes = [Lobe(1.0, A1, r1)]
+    else:
+        lobes = _multi(resp, totals, radii, tcdf, n_lobes, A1, r1)
+    fitted = mixture_cdf(resp, lobes, radii)
+    tot = sum(lobe.weight * resp.total_at(lobe.albedo) for lobe in lobes)
+    return FitResult(lobes, tot, np.max(np.abs(fitted - tcdf), axis=1) / totals, tot / totals - 1, reachable, radii,
+                     tcdf, fitted)
+
+
+def mixture_cdf(resp: Response, lobes: list[Lobe], radii: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(radii)
+    for lobe in lobes:
+        for c in range(radii.shape[0]):
+            out[c] += lobe.weight * resp.cdf_at(lobe.albedo[c], radii[c] / lobe.radius_mm[c])
+    return out
+
+
+def _multi(resp, totals, radii, tcdf, n, A1, r1) -> list[Lobe]:
+    C = totals.size
+    a_lo, a_hi = float(resp.albedo[0]), float(resp.albedo[-1])
+    spread = np.geomspace(0.25, 4.0, n)
+
+    def unpack(x):
+        z = np.concatenate([[0.0], x[: n - 1]])
+        w = np.exp(z) / np.exp(z).sum()
+        A = x[n - 1: n - 1 + n * C].reshape(n, C)
+        r = np.exp(x[n - 1 + n * C:]).reshape(n, C)
+        return w, A, r
+
+    def residuals(x):
+        w, A, r = unpack(x)
+        lobes = [Lobe(w[j], A[j], r[j]) for j in range(n)]
+        m = mixture_cdf(resp, lobes, radii)
+        tot = sum(lobe.weight * resp.total_at(lobe.albedo) for lobe in lobes)
+        return np.concatenate([((m - tcdf) / totals[:, None]).ravel(), 10.0 * (tot / totals - 1)])
+
+    x0 = np.concatenate([np.zeros(n - 1), np.tile(A1, n), np.log(np.outer(spread, r1)).ravel()])
+    lb = np.concatenate([np.full(n - 1, -6.0), np.full(n * C, a_lo), np.full(n * C, np.log(1e-4))])
+    ub = np.concatenate([np.full(n - 1, 6.0), np.full(n * C, a_hi), np.full(n * C, np.log(1e4))])
+    res = optimize.least_squares(residuals, np.clip(x0, lb + 1e-9, ub - 1e-9), bounds=(lb, ub), max_nfev=400,
+                                 x_scale="jac")
+    w, A, r = unpack(res.x)
+    order = np.argsort(-w)
+    return [Lobe(float(w[j]), A[j], r[j]) for j in order]

@@ -1,0 +1,85 @@
+"""Spatially varying skin: lookups of baked values over a melanin map and a hemoglobin map.
+
+A map value m ∈ [0, 1] sets the melanin fraction C_m = C_m0 · 2^{(m − ½)·2·span} (½ = the preset, 0 and 1 =
+the preset's melanin divided / multiplied by 2^span); the hemoglobin map does the same for C_h. The lookup is
+separable: each lobe's Base Color and Radius at (m, h) are the preset's values times ratio curves f_m(m) and
+f_h(h), each sampled by baking the physics at ``points`` map values (same method and lobe count as the preset's
+bake). In Blender the curves become piecewise-linear RGB Curves (``nodes/skin_group.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bake import BakeResult, bake
+from .skin import PARAMETER_RANGES, SkinParameters
+
+#: Octaves of variation either side of the preset (2 → ¼× … 4×).
+DEFAULT_SPAN = 2.0
+DEFAULT_POINTS = 5
+
+
+def map_to_value(base: float, m, span: float, key: str) -> np.ndarray:
+    lo, hi = PARAMETER_RANGES[key][:2]
+    return np.clip(base * 2.0 ** ((np.asarray(m, dtype=float) - 0.5) * 2 * span), lo, hi)
+
+
+@dataclass
+class Lookup:
+    key: str  # "melanin" or "hemoglobin"
+    x: np.ndarray  # (P,) map values
+    color_ratio: np.ndarray  # (P, lobes, 3)
+    radius_ratio: np.ndarray  # (P, lobes, 3)
+    span: float
+
+    def evaluate(self, m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Piecewise-linear ratios at map value m (what the node curves compute)."""
+        c = np.stack([np.interp(m, self.x, self.color_ratio[:, j, k]) for j in range(self.color_ratio.shape[1])
+                      for k in range(3)]).reshape(-1, 3)
+        r = np.stack([np.interp(m, self.x, self.radius_ratio[:, j, k]) for j in range(self.radius_ratio.shape[1])
+                      for k in range(3)]).reshape(-1, 3)
+        return c, r
+
+
+def _values(res: BakeResult) -> tuple[np.ndarray, np.ndarray]:
+    return (np.array([lobe["base_color"] for lobe in res.lobes]), np.array([lobe["radius_mm"] for lobe in res.lobes]))
+
+
+def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int = DEFAULT_POINTS,
+                 span: float = DEFAULT_SPAN, **bake_kw) -> Lookup:
+    """Sample the bake along one map (melanin or hemoglobin) at ``points`` values."""
+    c0, r0 = _values(base)
+    xs = np.linspace(0.0, 1.0, points)
+    cr, rr = [], []
+    for x in xs:
+        value = float(map_to_value(getattr(params, key), x, span, key))
+        res = bake(params.replace(**{key: value}), "skin", method=_method(base), max_lobes=len(base.lobes),
+                   tolerance=1.0, **bake_kw)
+        c, r = _values(res)
+        if c.shape != c0.shape:  # lobe count must match the preset's bake
+            c, r = np.resize(c, c0.shape), np.resize(r, r0.shape)
+        cr.append(np.divide(c, c0, out=np.ones_like(c), where=c0 > 0))
+        rr.append(np.divide(r, r0, out=np.ones_like(r), where=r0 > 0))
+    return Lookup(key, xs, np.array(cr), np.array(rr), span)
+
+
+def _method(res: BakeResult) -> str:
+    return "RANDOM_WALK" if res.method in ("RANDOM_WALK", "RANDOM_WALK_LEGACY") else "RANDOM_WALK_SKIN"
+
+
+def lookup_error(params: SkinParameters, base: BakeResult, lookup: Lookup, **bake_kw) -> dict:
+    """Relative error of the lookup against a direct bake at the midpoints between samples."""
+    c0, r0 = _values(base)
+    worst_c = worst_r = 0.0
+    mids = 0.5 * (lookup.x[1:] + lookup.x[:-1])
+    for m in mids:
+        value = float(map_to_value(getattr(params, lookup.key), m, lookup.span, lookup.key))
+        res = bake(params.replace(**{lookup.key: value}), "skin", method=_method(base), max_lobes=len(base.lobes),
+                   tolerance=1.0, **bake_kw)
+        c, r = _values(res)
+        cr, rr = lookup.evaluate(m)
+        worst_c = max(worst_c, float(np.max(np.abs(cr * c0 / c - 1))))
+        worst_r = max(worst_r, float(np.max(np.abs(rr * r0 / r - 1))))
+    return {"map": lookup.key, "points": int(lookup.x.size), "max_color_error": worst_c, "max_radius_error": worst_r}

@@ -1,0 +1,82 @@
+"""Measure Cycles' subsurface response and write addon/data/cycles_calibration.json.
+
+For each method (RANDOM_WALK, RANDOM_WALK_SKIN) and Base Color A on a grid, renders
+the total and the radial CDF C(a) of a thick slab (radius 1 scene unit, IOR 1.4,
+entry roughness α = 0.16, i.e. Principled Roughness 0.4; anisotropy 0) with the
+recipe of blender.md §2 (addon/cycles_harness.py). Three albedos share one render
+(one per RGB channel). Run with the pinned pip bpy:
+
+    .venv/bin/python scripts/calibrate_cycles.py [--samples 4096]
+
+About 2–3 minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ALBEDO = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 1.0]
+A_OVER_R = np.geomspace(0.003, 8.0, 14).tolist()
+IOR, ROUGHNESS = 1.4, 0.16
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=4096)
+    ap.add_argument("--out", default=str(ROOT / "addon" / "data" / "cycles_calibration.json"))
+    args = ap.parse_args()
+    import bpy
+
+    from multilayer_skin.addon import cycles_harness as H
+
+    t0 = time.time()
+    methods = {}
+    for method in ("RANDOM_WALK", "RANDOM_WALK_SKIN"):
+        cdf = np.zeros((len(ALBEDO), len(A_OVER_R)))
+        total = np.zeros(len(ALBEDO))
+        for k in range(0, len(ALBEDO), 3):
+            albedo = (ALBEDO + [ALBEDO[-1]] * 2)[k:k + 3]
+            rig = H.cdf_rig(lambda: H.sss_node_material("cal", method, albedo, 1.0, IOR, ROUGHNESS), args.samples)
+            rig.set_hole(None)
+            tot = rig.render()
+            for j, a in enumerate(A_OVER_R):
+                rig.set_hole(a)
+                vals = rig.render()
+                for c in range(3):
+                    if k + c < len(ALBEDO):
+                        cdf[k + c, j] = vals[c]
+            for c in range(3):
+                if k + c < len(ALBEDO):
+                    total[k + c] = tot[c]
+            print(f"{method} A={albedo}: total {np.round(tot, 4)} ({time.time() - t0:.0f} s)", file=sys.stderr,
+                  flush=True)
+        methods[method] = {"albedo": ALBEDO, "a_over_r": A_OVER_R, "cdf": cdf.round(6).tolist(),
+                           "total": total.round(6).tolist()}
+    out = {
+        "blender_version": bpy.app.version_string,
+        "measured": datetime.date.today().isoformat(),
+        "recipe": "radial CDF: sun (strength pi) through an annulus occluder, 4x4 px orthographic camera on the axis "
+                  "(blender.md section 2); SSS node, radius 1, scale 1",
+        "ior": IOR,
+        "entry_roughness_alpha": ROUGHNESS,
+        "anisotropy": 0.0,
+        "samples": args.samples,
+        "noise": "about +-0.001 per value at 4096 samples",
+        "applies_to": "Blender 4.2-5.1 RANDOM_WALK / RANDOM_WALK_SKIN, 5.2+ RANDOM_WALK_LEGACY (same formulas)",
+        "methods": methods,
+    }
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out} in {time.time() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

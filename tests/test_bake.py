@@ -1,0 +1,167 @@
+"""Bake: contract, version semantics, reachability, lookups; node group in pip bpy; closed loop in Cycles."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from multilayer_skin.addon.bake import bake
+from multilayer_skin.addon.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
+from multilayer_skin.addon.errors import InputError
+from multilayer_skin.addon.presets import load_library
+
+LIB = load_library("/nonexistent")
+
+
+@pytest.fixture(scope="module")
+def baked():
+    return bake(LIB.get("fitzpatrick_iii").skin, "skin", method="RANDOM_WALK_SKIN", max_lobes=1)
+
+
+def test_contract(baked):
+    out = baked.to_json()
+    for key in ("blender_version", "method", "lobes", "cycles_R_total", "target_R_total", "fit_error", "warnings"):
+        assert key in out
+    assert sum(lobe["weight"] for lobe in out["lobes"]) == pytest.approx(1.0)
+    for lobe in out["lobes"]:
+        assert {"weight", "base_color", "radius_mm", "ior", "anisotropy"} <= set(lobe)
+        assert all(0 <= c <= 1 for c in lobe["base_color"]) and all(r > 0 for r in lobe["radius_mm"])
+    assert out["cycles_R_total"] == pytest.approx(out["target_R_total"], rel=2e-3)
+    assert all(e["max_cdf_error"] < 0.2 for e in out["fit_error"])
+
+
+def test_totals_follow_measured_table(baked):
+    """The Base Color chosen reproduces the target total through the *measured* Cycles response."""
+    resp = calibration()["RANDOM_WALK_SKIN"]
+    lobe = baked.lobes[0]
+    assert resp.total_at(lobe["base_color"]) == pytest.approx(baked.target_R_total, rel=2e-3)
+
+
+def test_version_switch():
+    params = LIB.get("fitzpatrick_ii").skin
+    old = bake(params, "skin", blender_version="5.0", method="RANDOM_WALK", max_lobes=1)
+    new = bake(params, "skin", blender_version="5.2", method="RANDOM_WALK", max_lobes=1)
+    assert old.semantics == "legacy-4pi" and new.semantics == "mfp-vdh"
+    r_old, r_new = np.array(old.lobes[0]["radius_mm"]), np.array(new.lobes[0]["radius_mm"])
+    assert r_new == pytest.approx(r_old / (4 * math.pi))
+    # same single-scattering albedo through each version's own inversion (van de Hulst forward form, physics.md §6.2)
+    alpha = atan_fit_albedo(np.array(old.lobes[0]["base_color"]))
+    s = np.sqrt(1 - alpha)
+    assert new.lobes[0]["base_color"] == pytest.approx((1 - s) * (1 - 0.139 * s) / (1 + 1.17 * s))
+    assert bake(params, "skin", blender_version="4.2", max_lobes=1).warnings
+    assert any("quarter pixel" in w for w in semantics("4.2").notes)
+    with pytest.raises(InputError, match="4.2"):
+        semantics("4.1")
+
+
+def test_atan_fit_matches_published_values():
+    """blender.md §1.3: α(0.2) = 0.6134, α(0.5) = 0.9137, α(0.8) = 0.99175, α(0.9) = 0.99923 (g = 0)."""
+    assert atan_fit_albedo(np.array([0.2, 0.5, 0.8, 0.9])) == pytest.approx([0.6134, 0.9137, 0.99175, 0.99923],
+                                                                             abs=2e-4)
+    # van de Hulst closed-form inverse (physics.md §6.2) round-trips with our forward form
+    A = np.array([0.1, 0.5, 0.9])
+    s = 4.09712 + 4.20863 * A - np.sqrt(9.59217 + 41.6808 * A + 17.7126 * A**2)
+    assert van_de_hulst_color(1 - s**2) == pytest.approx(A, abs=2e-5)
+
+
+def test_unreachable_target_is_reported():
+    res = bake(LIB.get("spectralon").stack, "stack", method="RANDOM_WALK", max_lobes=1)
+    assert any("outside what RANDOM_WALK can render" in w for w in res.warnings)
+    assert max(res.cycles_R_total) < 0.96
+
+
+def test_bad_arguments():
+    p = LIB.get("fitzpatrick_iii").skin
+    for kw, field in (({"method": "BURLEY"}, "--method"), ({"max_lobes": 0}, "--max-lobes"),
+                      ({"tolerance": 2.0}, "--tolerance"), ({"blender_version": "x"}, "--blender-version")):
+        with pytest.raises(InputError) as exc:
+            bake(p, "skin", **kw)
+        assert field in str(exc.value)
+
+
+def test_lookup_error_at_off_sample_points():
+    from multilayer_skin.addon.lookup import build_lookup, lookup_error
+
+    params = LIB.get("fitzpatrick_iii").skin
+    base = bake(params, "skin", method="RANDOM_WALK_SKIN", max_lobes=1, model="multipole")
+    lk = build_lookup(params, base, "melanin", points=5, model="multipole")
+    assert lk.color_ratio[2] == pytest.approx(np.ones((1, 3)), rel=1e-6)  # x = 0.5 is the preset itself
+    err = lookup_error(params, base, lk, model="multipole")
+    assert err["max_color_error"] < 0.15 and err["max_radius_error"] < 0.15
+
+
+def test_cli_bake_json():
+    res = subprocess.run([sys.executable, "-m", "multilayer_skin", "bake", "--preset", "fitzpatrick_v", "--max-lobes",
+                          "1", "--json"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["blender_version"] == "5.0" and len(out["lobes"]) == 1 and len(out["fit_error"]) == 3
+    bad = subprocess.run([sys.executable, "-m", "multilayer_skin", "bake", "--preset", "nope"], capture_output=True,
+                         text=True, timeout=120)
+    assert bad.returncode == 2 and "unknown preset" in bad.stderr
+
+
+# ----------------------------------------------------------------------------- Blender (pip bpy)
+bpy = pytest.importorskip("bpy")
+
+
+def test_node_group_idempotent(baked):
+    from multilayer_skin.nodes.skin_group import GROUP_NAME, apply_to_material
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mat = bpy.data.materials.new("Skin")
+    user = mat.node_tree.nodes.new("ShaderNodeValue")  # a node of the user's, outside the group
+    node = apply_to_material(mat, baked.to_json(), None, 0.4, 1000.0)
+    mix = mat.node_tree.nodes.new("ShaderNodeMath")
+    mat.node_tree.links.new(user.outputs[0], node.inputs["Melanin Map"])
+    again = apply_to_material(mat, baked.to_json(), None, 0.35, 1000.0)
+    groups = [g.name for g in bpy.data.node_groups]
+    assert groups == [GROUP_NAME] and again == node
+    assert node.inputs["Melanin Map"].is_linked and user.name in mat.node_tree.nodes and mix.name in mat.node_tree.nodes
+    out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    assert out.inputs["Surface"].links[0].from_node == node
+
+
+@pytest.mark.slow
+def test_closed_loop_cycles_cdf(baked):
+    """Render the baked SSS with the radial-CDF recipe and compare with the target layered profile's CDF.
+
+    Bound per point: the bake's own reported fit error for that channel + 4 × the measured render noise
+    (two seeds) + the calibration noise (±0.001 per value, blender.md §2).
+    """
+    from multilayer_skin.addon import cycles_harness as H
+    from multilayer_skin.addon.fit import target_cdf
+    from multilayer_skin.nodes.skin_group import apply_to_material
+
+    target = baked.target
+    cdf = target_cdf(target.r_mm, target.R)
+    cdf *= (target.R_total / cdf[:, -1])[:, None]
+    radii = [0.1, 0.3, 1.0, 3.0]
+
+    def make():
+        mat = bpy.data.materials.new("baked")
+        apply_to_material(mat, baked.to_json(), None, 0.4, 1.0)  # 1 mm per unit: the rig's slab is in mm
+        for n in mat.node_tree.nodes:
+            if n.bl_idname == "ShaderNodeGroup":
+                for inner in n.node_tree.nodes:
+                    if inner.bl_idname == "ShaderNodeBsdfPrincipled":
+                        inner.inputs["Specular IOR Level"].default_value = 0.0  # no highlight in the measurement
+        return mat
+
+    values = []
+    for seed in (1, 2):
+        rig = H.cdf_rig(make, samples=2048, seed=seed)
+        vals = []
+        for a in radii:
+            rig.set_hole(a)
+            vals.append(rig.render())
+        values.append(np.array(vals).T)  # (3, radii)
+    measured = 0.5 * (values[0] + values[1])
+    noise = np.abs(values[0] - values[1]) / math.sqrt(2)
+    for c in range(3):
+        want = np.interp(radii, target.r_mm, cdf[c])
+        bound = baked.fit_error[c]["max_cdf_error"] * target.R_total[c] + 4 * noise[c] + 0.003
+        assert np.all(np.abs(measured[c] - want) <= bound), (c, measured[c], want, bound)
