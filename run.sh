@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # The main job: set up .venv if needed, then run the default job.
-# Usage: ./run.sh [OUT_DIR]   (default OUT_DIR: out/)
+# Usage: ./run.sh [OUT_DIR [extra render options]]   (default OUT_DIR: out/)
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 "$root/scripts/bootstrap.sh"
 out="${1:-$root/out}"
 mkdir -p "$out"
-# Until the render job exists (issue: headless comparison renders) the main
-# job prints and saves the RGB profile table of the default skin preset.
-"$root/.venv/bin/multilayer-skin" profile --preset fitzpatrick_iii | tee "$out/profile.txt"
-"$root/.venv/bin/multilayer-skin" profile --preset fitzpatrick_iii --spectral --json > "$out/profile.json"
-echo "wrote $out/profile.txt and $out/profile.json" >&2
+# Default job: comparison renders of the default skin preset (BRDF, dipole bake, multipole bake,
+# path-traced layered reference, Blender's default Random Walk (Skin)) with metrics and a report.
+shift || true
+"$root/.venv/bin/multilayer-skin" render --preset fitzpatrick_iii --out "$out" "$@"
+echo "see $out/report.md and $out/contact_sheet.png" >&2

@@ -311,6 +311,46 @@ def _cmd_bake(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- render
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="headless comparison renders (BRDF, dipole, multipole, reference, default)")
+    add_skin_options(p)
+    p.add_argument("--out", default="renders", metavar="DIR", help="output folder (default renders/)")
+    p.add_argument("--models", help="comma-separated subset of brdf,dipole,multipole,reference,default")
+    p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
+    p.add_argument("--samples", type=int)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quality", default="draft", help="draft (default, ≤ 2 min) | final")
+    p.add_argument("--scene", metavar="FILE.blend", help="render your own scene instead of the default")
+    p.add_argument("--object", metavar="NAME", help="with --scene: the skin object")
+    p.add_argument("--working-space", default="Linear Rec.709")
+    p.add_argument("--json", action="store_true", help="print the metrics")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_render(args) -> int:
+    from .colour_pipeline import working_space_name
+    from .render_job import check_output_dir, parse_models, run
+
+    models = parse_models(args.models)
+    check_output_dir(args.out)
+    kind, params, preset = resolve_source(args)
+    if kind != "skin":
+        raise InputError("render needs skin parameters or a skin preset", where="--preset")
+    metrics = run(params, preset.name if preset else None, args.out, models, args.resolution, args.samples,
+                  args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space))
+
+    def table() -> str:
+        out = [f"wrote {args.out}/ (contact_sheet.png, metrics.json, report.md) in {metrics['total_s']} s"]
+        for m, d in metrics["models"].items():
+            de = f"ΔE2000 mean {d['delta_e_mean']:.2f}, p95 {d['delta_e_p95']:.2f}" if "delta_e_mean" in d else ""
+            out.append(f"  {d['label']:<42} {d['render_s']:6.1f} s  {de}")
+        return "\n".join(out) + "\n"
+
+    _emit(metrics, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- reference
 def _add_reference(sub) -> None:
     p = sub.add_parser("reference", help="layered Monte Carlo reference (MCML physics) of a stack")
@@ -469,7 +509,7 @@ def _cmd_spectral_error(args) -> int:
 
 
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_render, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
 
 
 def build_parser() -> argparse.ArgumentParser:

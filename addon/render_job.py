@@ -1,0 +1,351 @@
+"""The main job: headless comparison renders of one skin under five models, with metrics and a report.
+
+Models (identical scene, lights, camera, samples and seed):
+
+1. ``brdf`` — no subsurface scattering: a diffuse surface with the same total reflectance;
+2. ``dipole`` — the stack replaced by one semi-infinite layer (σa, σs′ thickness-averaged over the top
+   1 mm, :func:`addon.bench.homogeneous_equivalent`), its dipole profile baked to Cycles;
+3. ``multipole`` — the product: the layered profile (multipole-ad) baked to Cycles;
+4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, refractive
+   outer boundary) with per-band coefficients;
+5. ``default`` — what a user gets by hand: Random Walk (Skin), Blender's default radius, same colour.
+
+Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view transform),
+``diff_<model>.png`` (false-colour ΔE2000 against the reference, 0–10), ``contact_sheet.png``,
+``profile.png``, ``metrics.json`` and ``report.md``. Image I/O, compositing and text with OpenImageIO,
+ΔE with colour-science.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+MODELS = ("brdf", "dipole", "multipole", "reference", "default")
+LABELS = {
+    "brdf": "(1) BRDF only",
+    "dipole": "(2) dipole bake",
+    "multipole": "(3) multipole bake",
+    "reference": "(4) layered volumes (reference)",
+    "default": "(5) Random Walk (Skin), default radius",
+}
+QUALITY = {"draft": {"resolution": (320, 200), "samples": 32, "reference_samples": 64, "g": 0.0},
+           "final": {"resolution": (1280, 800), "samples": 256, "reference_samples": 1024, "g": None}}
+
+
+def check_output_dir(path: str | Path) -> Path:
+    """Create ``path`` if needed and prove it writable, before any rendering starts."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / ".mls_write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"output folder is not writable ({exc.strerror})", where=f"--out {path}") from None
+    return p
+
+
+def parse_models(text: str | None) -> list[str]:
+    models = [m.strip() for m in (text or ",".join(MODELS)).split(",") if m.strip()]
+    bad = [m for m in models if m not in MODELS]
+    if bad or not models:
+        raise InputError(f"unknown model(s) {bad}; choose from {', '.join(MODELS)}", where="--models")
+    return models
+
+
+def band_coefficients(params, weights_lam: np.ndarray, rgb_total: np.ndarray, r_lam: np.ndarray) -> dict:
+    """Per RGB band, the layer coefficients at the wavelength of that band whose total reflectance equals
+    the band's RGB total (so the 3-band reference reflects what the spectral pipeline predicts)."""
+    from .skin import skin_stack
+
+    bands = {"R": (570.0, 700.0), "G": (490.0, 590.0), "B": (420.0, 510.0)}
+    lam_fine = np.arange(400.0, 701.0, 1.0)
+    r_fine = np.interp(lam_fine, weights_lam, r_lam)
+    chosen = []
+    for c, (lo, hi) in enumerate(bands.values()):
+        sel = (lam_fine >= lo) & (lam_fine <= hi)
+        i = int(np.argmin(np.abs(r_fine[sel] - rgb_total[c])))
+        chosen.append(float(lam_fine[sel][i]))
+    st = skin_stack(params, chosen)
+    out = {"wavelengths_nm": chosen}
+    for layer, key in zip(st.layers, ("epidermis", "dermis")):
+        out[key] = {"sigma_a": layer.sigma_a.tolist(), "sigma_s_reduced": layer.sigma_s_reduced.tolist()}
+    return out
+
+
+class Progress:
+    def __init__(self, total: int, quiet: bool = False):
+        self.total, self.done, self.t0, self.quiet = total, 0, time.time(), quiet
+
+    def step(self, what: str) -> None:
+        self.done += 1
+        el = time.time() - self.t0
+        eta = el / self.done * (self.total - self.done)
+        if not self.quiet:
+            print(f"[{self.done}/{self.total}] {what} — {el:.0f} s elapsed, ETA {eta:.0f} s", file=sys.stderr,
+                  flush=True)
+
+
+def _read(path: Path) -> np.ndarray:
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise OSError(f"cannot read {path}: {oiio.geterror()}")
+    px = np.asarray(inp.read_image(format="float"), dtype=float)
+    inp.close()
+    return px
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    import OpenImageIO as oiio
+
+    h, w = rgb.shape[:2]
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, rgb.shape[2], "uint8"))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, rgb.shape[2]), np.clip(rgb, 0, 1).astype(np.float32))
+    if not buf.write(str(path)):
+        raise OSError(f"cannot write {path}: {buf.geterror()}")
+
+
+#: Box blur (pixels) applied to both images inside the mask before ΔE, so Monte Carlo noise of a
+#: low-sample reference does not dominate the colour difference.
+BLUR_PX = 5
+
+
+def masked_blur(img: np.ndarray, mask: np.ndarray, size: int = BLUR_PX) -> np.ndarray:
+    """Normalised box blur of the RGB channels over the masked pixels only."""
+    from scipy.ndimage import uniform_filter
+
+    m = mask.astype(float)
+    den = uniform_filter(m, size)
+    out = np.zeros(img.shape[:2] + (3,))
+    for c in range(3):
+        out[..., c] = np.divide(uniform_filter(img[..., c] * m, size), den, out=np.zeros_like(den), where=den > 0)
+    return out
+
+
+def delta_e_map(img: np.ndarray, ref: np.ndarray, mask: np.ndarray, scale: float, working_space: str) -> np.ndarray:
+    """Per-pixel ΔE2000 (img vs ref) on the masked pixels, after one common exposure scale and a masked blur."""
+    from .colour_pipeline import delta_e2000
+
+    a, b = masked_blur(img, mask), masked_blur(ref, mask)
+    out = np.zeros(mask.shape)
+    out[mask] = delta_e2000(np.clip(a[mask] * scale, 0, None), np.clip(b[mask] * scale, 0, None), working_space)
+    return out
+
+
+def false_colour(de: np.ndarray, mask: np.ndarray, vmax: float = 10.0) -> np.ndarray:
+    """ΔE → inferno-like colours (OpenImageIO's colour map), black outside the mask."""
+    import OpenImageIO as oiio
+
+    h, w = de.shape
+    src = oiio.ImageBuf(oiio.ImageSpec(w, h, 1, "float"))
+    src.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 1), (np.clip(de / vmax, 0, 1)[..., None]).astype(np.float32))
+    dst = oiio.ImageBufAlgo.color_map(src, -1, "inferno")
+    rgb = np.asarray(dst.get_pixels(oiio.FLOAT), dtype=float).reshape(h, w, 3)
+    rgb[~mask] = 0.0
+    return rgb
+
+
+def contact_sheet(tiles: list[tuple[str, Path]], out: Path, cols: int = 3) -> None:
+    """Labelled grid of PNGs (OpenImageIO paste + render_text)."""
+    import OpenImageIO as oiio
+
+    bufs = [(label, oiio.ImageBuf(str(p))) for label, p in tiles]
+    w = max(b.spec().width for _, b in bufs)
+    h = max(b.spec().height for _, b in bufs)
+    pad = 26
+    rows = math.ceil(len(bufs) / cols)
+    sheet = oiio.ImageBuf(oiio.ImageSpec(cols * w, rows * (h + pad), 3, "uint8"))
+    oiio.ImageBufAlgo.fill(sheet, [0.08, 0.08, 0.08])
+    for i, (label, b) in enumerate(bufs):
+        x, y = (i % cols) * w, (i // cols) * (h + pad)
+        rgb = oiio.ImageBufAlgo.channels(b, (0, 1, 2))
+        oiio.ImageBufAlgo.paste(sheet, x, y + pad, 0, 0, rgb)
+        oiio.ImageBufAlgo.render_text(sheet, x + 6, y + 19, label, 15, "", [1, 1, 1])
+    if not sheet.write(str(out)):
+        raise OSError(f"cannot write {out}: {sheet.geterror()}")
+
+
+def profile_plot(path: Path, targets: dict, title: str) -> None:
+    """log R(r) per channel for the baked targets (matplotlib, optional)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    styles = {"multipole": "-", "dipole": "--"}
+    for name, prof in targets.items():
+        for c, col in enumerate(("tab:red", "tab:green", "tab:blue")):
+            keep = prof.r_mm > 0
+            ax.loglog(prof.r_mm[keep], np.maximum(prof.R[c][keep], 1e-12), styles.get(name, ":"), color=col,
+                      label=f"{name} {'RGB'[c]}")
+    ax.set_xlabel("r (mm)")
+    ax.set_ylabel("R(r) (1/mm²)")
+    ax.set_title(title)
+    ax.set_ylim(bottom=1e-6)
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(params, preset_name: str | None, out_dir, models, resolution=None, samples=None, seed: int = 0,
+        quality: str = "draft", scene_file: str | None = None, object_name: str | None = None,
+        working_space: str = "Linear Rec.709", quiet: bool = False) -> dict:
+    """Render ``models`` for skin ``params`` into ``out_dir``; returns the metrics dictionary."""
+    if quality not in QUALITY:
+        raise InputError(f"unknown quality {quality!r}; choose draft or final", where="--quality")
+    q = QUALITY[quality]
+    resolution = tuple(resolution or q["resolution"])
+    if len(resolution) != 2 or min(resolution) < 8 or max(resolution) > 8192:
+        raise InputError(f"resolution must be two integers in 8–8192, got {resolution}", where="--resolution")
+    samples = int(samples or q["samples"])
+    if samples < 1:
+        raise InputError("samples must be >= 1", where="--samples")
+    out = check_output_dir(out_dir)
+    if scene_file is not None:
+        if not Path(scene_file).is_file():
+            raise InputError("no such file", where=f"--scene {scene_file}")
+        if not object_name:
+            raise InputError("--scene needs --object NAME", where="--object")
+    import bpy
+
+    from . import render_scene as S
+    from .bake import bake
+    from .bench import homogeneous_equivalent
+    from .colour_pipeline import sample_wavelengths
+    from .profile import BEST_MODEL, total_reflectance
+    from .skin import skin_stack
+    from .spectral_profile import ColourSettings, skin_total_rgb, weights_for
+
+    if scene_file is not None:
+        bpy.ops.wm.open_mainfile(filepath=str(scene_file))
+        if object_name not in bpy.data.objects:
+            raise InputError(f"no object named {object_name!r} in {scene_file}", where="--object")
+    t_start = time.time()
+    steps = Progress(len(models) + 2, quiet)
+    settings = ColourSettings(working_space=working_space)
+    lam = settings.wavelengths()
+    spectral = skin_stack(params, lam)
+    r_lam = total_reflectance(spectral, BEST_MODEL)
+    rgb_total = weights_for(lam, settings) @ r_lam
+    roughness = 0.4
+    bakes, targets = {}, {}
+    if "multipole" in models:
+        res = bake(params, "skin", max_lobes=1, settings=settings)
+        bakes["multipole"], targets["multipole"] = res.to_json(), res.target
+    if "dipole" in models:
+        eq = homogeneous_equivalent(spectral)
+        eq = type(eq)(eq.layers, eq.outside_eta, eq.below_eta, wavelengths_nm=spectral.wavelengths_nm)
+        res = bake(eq, "stack", max_lobes=1, model="dipole", settings=settings)
+        bakes["dipole"], targets["dipole"] = res.to_json(), res.target
+    steps.step("baked the models")
+    g_ref = params.anisotropy if q["g"] is None else q["g"]
+    bands = band_coefficients(params, lam, rgb_total, r_lam)
+    metrics = {"preset": preset_name, "skin": params.to_dict(), "resolution": list(resolution), "samples": samples,
+               "seed": seed, "quality": quality, "working_space": working_space, "view_transform_png": "AgX",
+               "models": {}, "bands": bands, "reference_anisotropy": g_ref, "bakes": bakes}
+    paths = {}
+    for model in models:
+        t0 = time.time()
+        if scene_file is None:
+            sc = S.build_scene(resolution, samples, seed)
+        else:
+            bpy.ops.wm.open_mainfile(filepath=str(scene_file))
+            sc = bpy.context.scene
+            sc.render.engine = "CYCLES"
+            sc.cycles.samples, sc.cycles.seed = samples, seed
+            sc.render.resolution_x, sc.render.resolution_y = resolution
+        n_samples = samples
+        if model == "brdf":
+            S.assign(S.diffuse_material("BRDF", rgb_total, roughness)) if scene_file is None else None
+        elif model == "default":
+            S.assign(S.default_skin_material("Default skin", rgb_total, roughness)) if scene_file is None else None
+        elif model in ("multipole", "dipole"):
+            S.assign(S.baked_material(LABELS[model], bakes[model], roughness)) if scene_file is None else None
+        elif model == "reference":
+            n_samples = max(samples, q["reference_samples"])
+            sc.cycles.samples = n_samples
+            e, d = bands["epidermis"], bands["dermis"]
+            S.layered_reference(
+                {"sigma_a": e["sigma_a"], "sigma_s": np.array(e["sigma_s_reduced"]) / (1 - g_ref)},
+                {"sigma_a": d["sigma_a"], "sigma_s": np.array(d["sigma_s_reduced"]) / (1 - g_ref)},
+                params.epidermis_mm, params.eta, g_ref, roughness)
+        exr, png = out / f"{model}.exr", out / f"{model}.png"
+        bpy.ops.render.render(write_still=False)
+        img = bpy.data.images["Render Result"]
+        sc.render.image_settings.file_format = "OPEN_EXR"
+        sc.render.image_settings.color_depth = "32"
+        img.save_render(str(exr), scene=sc)
+        sc.render.image_settings.file_format = "PNG"
+        sc.render.image_settings.color_depth = "8"
+        img.save_render(str(png), scene=sc)
+        paths[model] = (exr, png)
+        metrics["models"][model] = {"label": LABELS[model], "render_s": round(time.time() - t0, 2),
+                                    "samples": n_samples, "exr": exr.name, "png": png.name}
+        steps.step(f"rendered {LABELS[model]}")
+    # metrics against the reference
+    if "reference" in paths:
+        ref = _read(paths["reference"][0])
+        lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+        alpha = ref[..., 3] if ref.shape[2] > 3 else np.ones(lum.shape)
+        covered = alpha > 0.99
+        lit = covered & (lum > 0.05 * np.percentile(lum[covered], 99)) if covered.any() else covered
+        scale = 1.0 / max(np.percentile(lum[lit], 99), 1e-6) if lit.any() else 1.0
+        metrics["mask"] = {"lit_skin_pixels": int(lit.sum()), "exposure_scale": float(scale),
+                           "rule": "alpha > 0.99 and luminance > 5 % of the reference's 99th percentile",
+                           "blur_px": BLUR_PX}
+        for model, (exr, _) in paths.items():
+            if model == "reference":
+                continue
+            de = delta_e_map(_read(exr), ref, lit, scale, working_space)
+            vals = de[lit]
+            metrics["models"][model]["delta_e_mean"] = float(vals.mean()) if vals.size else None
+            metrics["models"][model]["delta_e_p95"] = float(np.percentile(vals, 95)) if vals.size else None
+            _write_png(out / f"diff_{model}.png", false_colour(de, lit))
+    tiles = [(LABELS[m], paths[m][1]) for m in models]
+    tiles += [(f"ΔE2000 {m} vs reference (0–10)", out / f"diff_{m}.png") for m in models
+              if (out / f"diff_{m}.png").exists()]
+    contact_sheet(tiles, out / "contact_sheet.png")
+    if targets:
+        profile_plot(out / "profile.png", targets, f"{preset_name or 'skin'}: baked target profiles")
+    metrics["total_s"] = round(time.time() - t_start, 1)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    write_report(out, metrics, models)
+    steps.step("metrics, contact sheet and report")
+    return metrics
+
+
+def write_report(out: Path, metrics: dict, models: list[str]) -> None:
+    lines = [f"# Multilayer Skin comparison: {metrics['preset'] or 'custom skin'}", "",
+             f"{metrics['resolution'][0]}×{metrics['resolution'][1]} px, {metrics['samples']} samples "
+             f"(reference {metrics['models'].get('reference', {}).get('samples', '—')}), seed {metrics['seed']}, "
+             f"quality {metrics['quality']}; PNGs with the AgX view transform, EXRs scene-linear in "
+             f"{metrics['working_space']}. Reference bands at "
+             + ", ".join(f"{w:g} nm" for w in metrics["bands"]["wavelengths_nm"])
+             + f", anisotropy g = {metrics['reference_anisotropy']:g}.", "", "![contact sheet](contact_sheet.png)", "",
+             "| model | ΔE2000 mean | ΔE2000 p95 | render time (s) | samples |", "|---|---|---|---|---|"]
+    for m in models:
+        d = metrics["models"][m]
+        mean = f"{d['delta_e_mean']:.2f}" if d.get("delta_e_mean") is not None else "—"
+        p95 = f"{d['delta_e_p95']:.2f}" if d.get("delta_e_p95") is not None else "—"
+        lines.append(f"| {d['label']} | {mean} | {p95} | {d['render_s']:.1f} | {d['samples']} |")
+    if (out / "profile.png").exists():
+        lines += ["", "![profiles](profile.png)"]
+    lines += ["", f"Total time {metrics['total_s']} s. ΔE over {metrics.get('mask', {}).get('lit_skin_pixels', 0)} "
+              "lit skin pixels after one common exposure scale and a 5-px masked box blur of both images."]
+    (out / "report.md").write_text("\n".join(lines) + "\n")

@@ -1,0 +1,263 @@
+"""The default comparison scene and the per-model materials, built from code (needs bpy).
+
+Scene (scene units: 1 unit = ``MM_PER_UNIT`` mm): a subdivided Suzanne as a head-like form, a thin
+ear-like slab lit from behind by a rim light so transmission shows, a key area light, and a flat swatch.
+Each model gets the same scene; only the skin material (or, for the reference, the skin objects) change.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: The head is 2 units ≈ 200 mm across.
+MM_PER_UNIT = 100.0
+SKIN_OBJECTS = ("Head", "Ear", "Swatch")
+INNER_GROUP = "mls_inner"
+#: Volume (and total) bounce limit of the path-traced reference.
+VOLUME_BOUNCES = 512
+
+
+def _bpy():
+    import bpy
+
+    return bpy
+
+
+def build_scene(resolution=(320, 200), samples=32, seed=0):
+    """Reset and build the default scene; returns the scene."""
+    bpy = _bpy()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    cy = sc.cycles
+    cy.device = "CPU"
+    cy.samples = samples
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = False
+    cy.seed = seed
+    cy.use_animated_seed = False
+    cy.max_bounces = 16
+    cy.volume_bounces = 0
+    cy.transparent_max_bounces = 16
+    cy.sample_clamp_indirect = 0.0
+    cy.pixel_filter_type = "BLACKMAN_HARRIS"
+    sc.render.resolution_x, sc.render.resolution_y = resolution
+    sc.render.resolution_percentage = 100
+    sc.render.film_transparent = True
+    sc.unit_settings.scale_length = MM_PER_UNIT / 1000.0
+    sc.view_settings.view_transform = "AgX"
+    world = bpy.data.worlds.new("World")
+    world.color = (0.02, 0.02, 0.025)
+    sc.world = world
+    # head: Suzanne + subdivision
+    mesh = bpy.data.meshes.new("HeadMesh")
+    import bmesh
+
+    bm = bmesh.new()
+    bmesh.ops.create_monkey(bm)
+    bm.to_mesh(mesh)
+    bm.free()
+    for poly in mesh.polygons:
+        poly.use_smooth = True
+    head = bpy.data.objects.new("Head", mesh)
+    head.location = (-0.55, 0.0, 0.0)
+    head.rotation_euler = (math.radians(90), 0, math.radians(-20))
+    mod = head.modifiers.new("Subsurf", "SUBSURF")
+    mod.levels = mod.render_levels = 2
+    sc.collection.objects.link(head)
+    # ear-like slab: thin rounded disk, 4 mm thick, standing up, lit from behind
+    ear_mesh = bpy.data.meshes.new("EarMesh")
+    bm = bmesh.new()
+    bmesh.ops.create_cone(bm, cap_ends=True, segments=64, radius1=0.45, radius2=0.45, depth=0.04)
+    bm.to_mesh(ear_mesh)
+    bm.free()
+    ear = bpy.data.objects.new("Ear", ear_mesh)
+    ear.location = (0.85, 0.2, 0.15)
+    ear.rotation_euler = (math.radians(90), 0, math.radians(10))
+    ear.scale = (0.75, 1.0, 1.0)
+    sc.collection.objects.link(ear)
+    # flat-lit swatch
+    sw_mesh = bpy.data.meshes.new("SwatchMesh")
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    for v in bm.verts:
+        v.co.x *= 0.5
+        v.co.z *= 0.5
+        v.co.y = v.co.y * 0.3
+    bm.to_mesh(sw_mesh)
+    bm.free()
+    sw = bpy.data.objects.new("Swatch", sw_mesh)
+    sw.location = (0.85, 0.6, -0.75)
+    sc.collection.objects.link(sw)
+    # camera
+    cam_data = bpy.data.cameras.new("Camera")
+    cam_data.lens = 50
+    cam = bpy.data.objects.new("Camera", cam_data)
+    cam.location = (0.1, -6.2, 0.1)
+    cam.rotation_euler = (math.radians(90), 0, 0)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    # lights: key (front-left area), rim behind the ear, fill
+    def area(name, loc, rot, power, size):
+        data = bpy.data.lights.new(name, "AREA")
+        data.energy = power
+        data.size = size
+        obj = bpy.data.objects.new(name, data)
+        obj.location = loc
+        obj.rotation_euler = tuple(math.radians(a) for a in rot)
+        sc.collection.objects.link(obj)
+        return obj
+
+    area("Key", (-3.0, -3.5, 2.5), (55, 0, -40), 600.0, 2.0)
+    area("Rim", (1.0, 2.2, 0.2), (-90, 0, 0), 250.0, 0.5)
+    area("Fill", (3.0, -3.0, 0.5), (80, 0, 45), 60.0, 3.0)
+    return sc
+
+
+def skin_objects():
+    bpy = _bpy()
+    return [bpy.data.objects[n] for n in SKIN_OBJECTS]
+
+
+def assign(material) -> None:
+    for obj in skin_objects():
+        obj.data.materials.clear()
+        obj.data.materials.append(material)
+
+
+def diffuse_material(name: str, rgb, roughness: float):
+    """(1) BRDF only: a Principled surface with no subsurface and the same total diffuse reflectance."""
+    bpy = _bpy()
+    mat = bpy.data.materials.new(name)
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
+    bsdf.inputs["Roughness"].default_value = roughness
+    bsdf.inputs["IOR"].default_value = 1.4
+    return mat
+
+
+def default_skin_material(name: str, rgb, roughness: float):
+    """(5) What a user gets by hand: Random Walk (Skin) with Blender's default radius and scale."""
+    bpy = _bpy()
+    mat = bpy.data.materials.new(name)
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.subsurface_method = "RANDOM_WALK_SKIN"
+    bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
+    bsdf.inputs["Subsurface Weight"].default_value = 1.0
+    bsdf.inputs["Roughness"].default_value = roughness
+    return mat
+
+
+def baked_material(name: str, bake_json: dict, roughness: float):
+    """(2)/(3) a baked Multilayer Skin group (its own group per model, so both stay in the file)."""
+    bpy = _bpy()
+    from ..nodes.skin_group import apply_to_material, build_group
+
+    mat = bpy.data.materials.new(name)
+    ng = build_group(bake_json, None, roughness)
+    ng.name = f"Multilayer Skin ({name})"
+    apply_to_material(mat, bake_json, None, roughness, MM_PER_UNIT)
+    for n in mat.node_tree.nodes:
+        if n.bl_idname == "ShaderNodeGroup" and n.node_tree is not ng:
+            old = n.node_tree
+            n.node_tree = ng
+            if old.users == 0:
+                bpy.data.node_groups.remove(old)
+    return mat
+
+
+def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, surface: str, roughness: float):
+    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) and a boundary surface."""
+    bpy = _bpy()
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    sa = np.asarray(sigma_a_mm, float) * MM_PER_UNIT
+    ss = np.asarray(sigma_s_mm, float) * MM_PER_UNIT
+    absn = nt.nodes.new("ShaderNodeVolumeAbsorption")
+    da = float(sa.max()) if sa.max() > 0 else 1.0
+    absn.inputs["Density"].default_value = da
+    absn.inputs["Color"].default_value = (*[float(1 - x / da) for x in sa], 1.0)
+    sca = nt.nodes.new("ShaderNodeVolumeScatter")
+    ds = float(ss.max())
+    sca.inputs["Density"].default_value = ds
+    sca.inputs["Color"].default_value = (*[float(x / ds) for x in ss], 1.0)
+    sca.inputs["Anisotropy"].default_value = g
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(absn.outputs[0], add.inputs[0])
+    nt.links.new(sca.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], out.inputs["Volume"])
+    if surface in ("fresnel", "shell"):
+        # Fresnel boundary without bending: reflect with the Fresnel weight of η (total internal reflection
+        # from inside included), pass the rest straight on. Refraction through a Glass BSDF would block
+        # next-event estimation from inside the volume (a caustic path) and leave the reference to chance hits.
+        fres = nt.nodes.new("ShaderNodeFresnel")
+        fres.inputs["IOR"].default_value = eta
+        glossy = nt.nodes.new("ShaderNodeBsdfAnisotropic")
+        glossy.inputs["Roughness"].default_value = roughness
+        clear = nt.nodes.new("ShaderNodeBsdfTransparent")
+        surf = nt.nodes.new("ShaderNodeMixShader")
+        nt.links.new(fres.outputs[0], surf.inputs["Fac"])
+        nt.links.new(clear.outputs[0], surf.inputs[1])
+        nt.links.new(glossy.outputs[0], surf.inputs[2])
+        if surface == "shell":
+            # one material for the whole shell (Cycles' volume stack pairs entry and exit by shader): the
+            # inner faces, weighted 1 in the INNER_GROUP vertex group by Solidify, are index-matched.
+            attr = nt.nodes.new("ShaderNodeAttribute")
+            attr.attribute_name = INNER_GROUP
+            inner = nt.nodes.new("ShaderNodeBsdfTransparent")
+            shell_mix = nt.nodes.new("ShaderNodeMixShader")
+            nt.links.new(attr.outputs["Fac"], shell_mix.inputs["Fac"])
+            nt.links.new(surf.outputs[0], shell_mix.inputs[1])
+            nt.links.new(inner.outputs[0], shell_mix.inputs[2])
+            surf = shell_mix
+    else:
+        surf = nt.nodes.new("ShaderNodeBsdfTransparent")
+    nt.links.new(surf.outputs[0], out.inputs["Surface"])
+    return mat
+
+
+def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g: float, roughness: float) -> None:
+    """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness (Fresnel outer
+    boundary of index η, total internal reflection included, rays not bent) over a dermis volume
+    (index-matched inner boundary), path traced in Cycles.
+
+    ``epi``/``derm``: {"sigma_a": rgb, "sigma_s": rgb} in 1/mm (per band).
+    """
+    bpy = _bpy()
+    cy = bpy.context.scene.cycles
+    # Cycles caps *all* bounces at max_bounces: the walk in a high-albedo dermis needs hundreds of events.
+    cy.max_bounces = cy.volume_bounces = VOLUME_BOUNCES
+    cy.transparent_max_bounces = 64
+    d_units = thickness_mm / MM_PER_UNIT
+    epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, eta, "shell", roughness)
+    derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, eta, "transparent",
+                                roughness)
+    for obj in skin_objects():
+        obj.data.materials.clear()
+        obj.data.materials.append(epi_mat)
+        if INNER_GROUP not in obj.vertex_groups:
+            obj.vertex_groups.new(name=INNER_GROUP)
+        shell = obj.modifiers.new("EpidermisShell", "SOLIDIFY")
+        shell.shell_vertex_group = INNER_GROUP
+        shell.thickness = d_units
+        shell.offset = -1.0
+        shell.use_even_offset = True
+        shell.use_quality_normals = True
+        inner = obj.copy()
+        inner.data = obj.data.copy()
+        inner.name = obj.name + " dermis"
+        for m in list(inner.modifiers):
+            if m.type == "SOLIDIFY":
+                inner.modifiers.remove(m)
+        disp = inner.modifiers.new("Inset", "DISPLACE")
+        disp.direction = "NORMAL"
+        disp.mid_level = 0.0
+        disp.strength = -(d_units * 1.001)
+        inner.data.materials.clear()
+        inner.data.materials.append(derm_mat)
+        bpy.context.scene.collection.objects.link(inner)
