@@ -18,6 +18,7 @@ Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -80,6 +81,20 @@ def band_coefficients(params, weights_lam: np.ndarray, rgb_total: np.ndarray, r_
     for layer, key in zip(st.layers, ("epidermis", "dermis")):
         out[key] = {"sigma_a": layer.sigma_a.tolist(), "sigma_s_reduced": layer.sigma_s_reduced.tolist()}
     return out
+
+
+@contextlib.contextmanager
+def stdout_to_stderr():
+    """Send Blender's C-level render log (it prints to fd 1) to stderr, so ``--json`` stdout stays clean."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 class Progress:
@@ -233,7 +248,8 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     from .spectral_profile import ColourSettings, skin_total_rgb, weights_for
 
     if scene_file is not None:
-        bpy.ops.wm.open_mainfile(filepath=str(scene_file))
+        with stdout_to_stderr():
+            bpy.ops.wm.open_mainfile(filepath=str(scene_file))
         if object_name not in bpy.data.objects:
             raise InputError(f"no object named {object_name!r} in {scene_file}", where="--object")
     t_start = time.time()
@@ -265,18 +281,21 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         if scene_file is None:
             sc = S.build_scene(resolution, samples, seed)
         else:
-            bpy.ops.wm.open_mainfile(filepath=str(scene_file))
+            with stdout_to_stderr():
+                bpy.ops.wm.open_mainfile(filepath=str(scene_file))
             sc = bpy.context.scene
             sc.render.engine = "CYCLES"
             sc.cycles.samples, sc.cycles.seed = samples, seed
             sc.render.resolution_x, sc.render.resolution_y = resolution
         n_samples = samples
+        objs = [bpy.data.objects[object_name]] if scene_file else S.skin_objects()
+        mmpu = S.MM_PER_UNIT if scene_file is None else 1000.0 * sc.unit_settings.scale_length
         if model == "brdf":
-            S.assign(S.diffuse_material("BRDF", rgb_total, roughness)) if scene_file is None else None
+            S.assign(S.diffuse_material("BRDF", rgb_total, roughness), objs)
         elif model == "default":
-            S.assign(S.default_skin_material("Default skin", rgb_total, roughness)) if scene_file is None else None
+            S.assign(S.default_skin_material("Default skin", rgb_total, roughness), objs)
         elif model in ("multipole", "dipole"):
-            S.assign(S.baked_material(LABELS[model], bakes[model], roughness)) if scene_file is None else None
+            S.assign(S.baked_material(LABELS[model], bakes[model], roughness, mmpu), objs)
         elif model == "reference":
             n_samples = max(samples, q["reference_samples"])
             sc.cycles.samples = n_samples
@@ -284,16 +303,17 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             S.layered_reference(
                 {"sigma_a": e["sigma_a"], "sigma_s": np.array(e["sigma_s_reduced"]) / (1 - g_ref)},
                 {"sigma_a": d["sigma_a"], "sigma_s": np.array(d["sigma_s_reduced"]) / (1 - g_ref)},
-                params.epidermis_mm, params.eta, g_ref, roughness)
+                params.epidermis_mm, params.eta, g_ref, roughness, objs, mmpu)
         exr, png = out / f"{model}.exr", out / f"{model}.png"
-        bpy.ops.render.render(write_still=False)
-        img = bpy.data.images["Render Result"]
-        sc.render.image_settings.file_format = "OPEN_EXR"
-        sc.render.image_settings.color_depth = "32"
-        img.save_render(str(exr), scene=sc)
-        sc.render.image_settings.file_format = "PNG"
-        sc.render.image_settings.color_depth = "8"
-        img.save_render(str(png), scene=sc)
+        with stdout_to_stderr():
+            bpy.ops.render.render(write_still=False)
+            img = bpy.data.images["Render Result"]
+            sc.render.image_settings.file_format = "OPEN_EXR"
+            sc.render.image_settings.color_depth = "32"
+            img.save_render(str(exr), scene=sc)
+            sc.render.image_settings.file_format = "PNG"
+            sc.render.image_settings.color_depth = "8"
+            img.save_render(str(png), scene=sc)
         paths[model] = (exr, png)
         metrics["models"][model] = {"label": LABELS[model], "render_s": round(time.time() - t0, 2),
                                     "samples": n_samples, "exr": exr.name, "png": png.name}

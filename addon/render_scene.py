@@ -121,8 +121,8 @@ def skin_objects():
     return [bpy.data.objects[n] for n in SKIN_OBJECTS]
 
 
-def assign(material) -> None:
-    for obj in skin_objects():
+def assign(material, objects=None) -> None:
+    for obj in objects or skin_objects():
         obj.data.materials.clear()
         obj.data.materials.append(material)
 
@@ -150,25 +150,19 @@ def default_skin_material(name: str, rgb, roughness: float):
     return mat
 
 
-def baked_material(name: str, bake_json: dict, roughness: float):
+def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: float | None = None):
     """(2)/(3) a baked Multilayer Skin group (its own group per model, so both stay in the file)."""
     bpy = _bpy()
-    from ..nodes.skin_group import apply_to_material, build_group
+    from ..nodes.skin_group import apply_to_material, find_group
 
     mat = bpy.data.materials.new(name)
-    ng = build_group(bake_json, None, roughness)
-    ng.name = f"Multilayer Skin ({name})"
-    apply_to_material(mat, bake_json, None, roughness, MM_PER_UNIT)
-    for n in mat.node_tree.nodes:
-        if n.bl_idname == "ShaderNodeGroup" and n.node_tree is not ng:
-            old = n.node_tree
-            n.node_tree = ng
-            if old.users == 0:
-                bpy.data.node_groups.remove(old)
+    apply_to_material(mat, bake_json, None, roughness, mm_per_unit or MM_PER_UNIT)
+    find_group(mat).name = f"Multilayer Skin ({name})"
     return mat
 
 
-def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, surface: str, roughness: float):
+def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, surface: str, roughness: float,
+                     mm_per_unit: float | None = None):
     """Homogeneous volume with RGB coefficients (1/mm → 1/unit) and a boundary surface."""
     bpy = _bpy()
     mat = bpy.data.materials.new(name)
@@ -176,8 +170,8 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, su
     for n in list(nt.nodes):
         nt.nodes.remove(n)
     out = nt.nodes.new("ShaderNodeOutputMaterial")
-    sa = np.asarray(sigma_a_mm, float) * MM_PER_UNIT
-    ss = np.asarray(sigma_s_mm, float) * MM_PER_UNIT
+    sa = np.asarray(sigma_a_mm, float) * (mm_per_unit or MM_PER_UNIT)
+    ss = np.asarray(sigma_s_mm, float) * (mm_per_unit or MM_PER_UNIT)
     absn = nt.nodes.new("ShaderNodeVolumeAbsorption")
     da = float(sa.max()) if sa.max() > 0 else 1.0
     absn.inputs["Density"].default_value = da
@@ -221,7 +215,8 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, su
     return mat
 
 
-def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g: float, roughness: float) -> None:
+def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g: float, roughness: float,
+                      objects=None, mm_per_unit: float | None = None) -> None:
     """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness (Fresnel outer
     boundary of index η, total internal reflection included, rays not bent) over a dermis volume
     (index-matched inner boundary), path traced in Cycles.
@@ -233,11 +228,13 @@ def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g:
     # Cycles caps *all* bounces at max_bounces: the walk in a high-albedo dermis needs hundreds of events.
     cy.max_bounces = cy.volume_bounces = VOLUME_BOUNCES
     cy.transparent_max_bounces = 64
-    d_units = thickness_mm / MM_PER_UNIT
-    epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, eta, "shell", roughness)
+    scale = mm_per_unit or MM_PER_UNIT
+    d_units = thickness_mm / scale
+    epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, eta, "shell", roughness,
+                               scale)
     derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, eta, "transparent",
-                                roughness)
-    for obj in skin_objects():
+                                roughness, scale)
+    for obj in list(objects or skin_objects()):
         obj.data.materials.clear()
         obj.data.materials.append(epi_mat)
         if INNER_GROUP not in obj.vertex_groups:
