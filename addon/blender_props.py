@@ -1,0 +1,169 @@
+"""Per-material skin settings (a PropertyGroup on bpy.types.Material) and their live updates (Blender only).
+
+Live update: the baked group carries melanin/hemoglobin lookup curves, so dragging Melanin or Hemoglobin
+only moves the group node's map inputs (microseconds). Other parameters schedule an exact re-bake
+0.4 s after the last change (bpy.app.timers), cached by a hash of the parameters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
+
+from .skin import PARAMETER_RANGES, SkinParameters
+
+#: Last measured duration (ms) of a parameter-change callback, shown in the panel and read by the tests.
+LAST_UPDATE_MS = {"value": 0.0}
+_PENDING: set[str] = set()
+
+
+def skin_parameters(settings) -> SkinParameters:
+    return SkinParameters(
+        melanin=settings.melanin, melanin_blend=settings.melanin_blend, hemoglobin=settings.hemoglobin,
+        oxygenation=settings.oxygenation, epidermis_mm=settings.epidermis_mm,
+        dermis_mm=math.inf if settings.dermis_semi_infinite else settings.dermis_mm, eta=settings.eta,
+        anisotropy=settings.anisotropy)
+
+
+def parameter_hash(settings) -> str:
+    data = {k: getattr(settings, k) for k in ("preset", "melanin", "melanin_blend", "hemoglobin", "oxygenation",
+                                              "epidermis_mm", "dermis_semi_infinite", "dermis_mm", "eta",
+                                              "anisotropy", "tolerance", "max_lobes", "model", "method",
+                                              "target_version", "roughness")}
+    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _group_node(material):
+    from ..nodes.skin_group import find_group
+
+    ng = find_group(material)
+    if ng is None:
+        return None
+    return next((n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree == ng), None)
+
+
+def _map_value(current: float, baked: float, span: float) -> float | None:
+    if baked <= 0 or current <= 0:
+        return None
+    m = 0.5 + math.log2(current / baked) / (2 * span)
+    return m if 0.0 <= m <= 1.0 else None
+
+
+def _on_change(self, context) -> None:
+    t0 = time.perf_counter()
+    material = self.id_data
+    if not self.bake_json or not self.live_update:
+        return
+    try:
+        baked = json.loads(self.bake_json)
+    except ValueError:
+        return
+    node = _group_node(material)
+    params = baked.get("params", {})
+    only_maps = all(abs(getattr(self, k) - params.get(k, getattr(self, k))) < 1e-12 for k in
+                    ("melanin_blend", "oxygenation", "epidermis_mm", "eta", "anisotropy", "dermis_mm"))
+    if node is not None and only_maps and baked.get("lookups"):
+        span = baked.get("span", 2.0)
+        m = _map_value(self.melanin, params.get("melanin", self.melanin), span)
+        h = _map_value(self.hemoglobin, params.get("hemoglobin", self.hemoglobin), span)
+        if m is not None and h is not None and not node.inputs["Melanin Map"].is_linked \
+                and not node.inputs["Hemoglobin Map"].is_linked:
+            node.inputs["Melanin Map"].default_value = m
+            node.inputs["Hemoglobin Map"].default_value = h
+            node.inputs["Roughness"].default_value = self.roughness
+            LAST_UPDATE_MS["value"] = (time.perf_counter() - t0) * 1e3
+            return
+    _schedule_rebake(material.name)
+    LAST_UPDATE_MS["value"] = (time.perf_counter() - t0) * 1e3
+
+
+def _schedule_rebake(name: str) -> None:
+    if name in _PENDING:
+        return
+    _PENDING.add(name)
+
+    def run():
+        _PENDING.discard(name)
+        mat = bpy.data.materials.get(name)
+        if mat is None:
+            return None
+        settings = mat.multilayer_skin
+        if settings.bake_hash == parameter_hash(settings):
+            return None
+        from ..operators.bake import bake_material
+
+        try:
+            bake_material(mat, lookups=False)
+        except Exception as exc:  # keep the UI alive; the panel shows the error
+            settings.last_error = str(exc)
+        return None
+
+    bpy.app.timers.register(run, first_interval=0.4)
+
+
+def _prop(key: str, **kw):
+    lo, hi, unit, text = PARAMETER_RANGES[key]
+    default = getattr(SkinParameters(), key)
+    return FloatProperty(name=kw.pop("name"), description=f"{text} ({unit})" if unit else text, default=default,
+                         min=lo, max=hi if math.isfinite(hi) else 1e4, update=_on_change, **kw)
+
+
+VERSIONS = [("AUTO", "This Blender", "Bake for the running Blender version"), ("4.2", "4.2 LTS", ""),
+            ("4.5", "4.5 LTS", ""), ("5.0", "5.0", ""), ("5.2", "5.2 LTS", "radius = mean free path, van de Hulst")]
+
+
+class MLS_SkinSettings(bpy.types.PropertyGroup):
+    """Multilayer Skin parameters of one material."""
+
+    preset: StringProperty(name="Preset", description="Preset the parameters came from", default="")
+    melanin: _prop("melanin", name="Melanin", precision=4, step=0.1)
+    melanin_blend: _prop("melanin_blend", name="Eumelanin Share", subtype="FACTOR")
+    hemoglobin: _prop("hemoglobin", name="Hemoglobin", precision=4, step=0.1)
+    oxygenation: _prop("oxygenation", name="Oxygenation", subtype="FACTOR")
+    epidermis_mm: _prop("epidermis_mm", name="Epidermis (mm)", precision=3)
+    dermis_semi_infinite: BoolProperty(name="Semi-infinite Dermis", default=True, update=_on_change)
+    dermis_mm: FloatProperty(name="Dermis (mm)", description="dermis thickness (mm)", default=2.0, min=1e-3,
+                             max=1e4, update=_on_change)
+    eta: _prop("eta", name="IOR")
+    anisotropy: _prop("anisotropy", name="Anisotropy g")
+    roughness: FloatProperty(name="Roughness", description="surface specular roughness", default=0.4, min=0.0,
+                             max=1.0, subtype="FACTOR", update=_on_change)
+    tolerance: FloatProperty(name="Fit Tolerance", description="target max CDF error of the fit (fraction)",
+                             default=0.03, min=0.001, max=1.0)
+    max_lobes: IntProperty(name="Max Lobes", default=1, min=1, max=4,
+                           description="random-walk lobes at most (more only where the error demands)")
+    model: EnumProperty(name="Model", items=[("multipole-ad", "Multipole + exact totals", "best measured"),
+                                             ("multipole", "Multipole", "Donner & Jensen 2005, fast")],
+                        default="multipole-ad")
+    method: EnumProperty(name="Method", items=[("AUTO", "Best Fit", ""), ("RANDOM_WALK", "Random Walk", ""),
+                                               ("RANDOM_WALK_SKIN", "Random Walk (Skin)", "")], default="AUTO")
+    target_version: EnumProperty(name="Blender Semantics", items=VERSIONS, default="AUTO")
+    use_scene_units: BoolProperty(name="Use Scene Units", default=True,
+                                  description="mm per unit from the scene's unit scale")
+    mm_per_unit: FloatProperty(name="mm per Unit", default=1000.0, min=1e-6, max=1e9,
+                               description="millimetres per scene unit, for models not at real scale")
+    live_update: BoolProperty(name="Live Update", default=True)
+    bake_json: StringProperty(name="Bake", default="", options={"HIDDEN"})
+    bake_hash: StringProperty(default="", options={"HIDDEN"})
+    last_error: StringProperty(default="", options={"HIDDEN"})
+    swatch: FloatVectorProperty(name="Total Reflectance", subtype="COLOR", size=3, min=0, max=1,
+                                default=(0.5, 0.5, 0.5))
+
+    def to_params(self) -> SkinParameters:
+        return skin_parameters(self)
+
+
+CLASSES = (MLS_SkinSettings,)
+
+
+def register() -> None:
+    bpy.types.Material.multilayer_skin = bpy.props.PointerProperty(type=MLS_SkinSettings)
+
+
+def unregister() -> None:
+    del bpy.types.Material.multilayer_skin

@@ -1,0 +1,67 @@
+"""Export the material's layered profile (JSON or CSV) and a sum-of-Gaussians fit (Blender only)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import bpy
+from bpy_extras.io_utils import ExportHelper
+
+
+def profile_export(settings, path: str, fmt: str) -> dict:
+    from ..addon.gaussians import fit_gaussians
+    from ..addon.profile import BEST_MODEL
+    from ..addon.spectral_profile import ColourSettings, skin_profile
+    from .bake import working_space
+
+    prof, _ = skin_profile(settings.to_params(), settings=ColourSettings(working_space=working_space()),
+                           model=BEST_MODEL)
+    fits = {ch: fit_gaussians(prof.r_mm, prof.R[c]) for c, ch in enumerate("RGB")}
+    data = {"r_mm": prof.r_mm.tolist(), "R": {ch: prof.R[c].tolist() for c, ch in enumerate("RGB")},
+            "R_total": prof.R_total.tolist(), "model": BEST_MODEL, "working_space": working_space(),
+            "units": "R in 1/mm², per unit entering flux", "sum_of_gaussians": fits}
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        if fmt == "CSV":
+            w = csv.writer(f)
+            w.writerow(["r_mm", "R_red", "R_green", "R_blue"])
+            for i, r in enumerate(prof.r_mm):
+                w.writerow([f"{r:.6g}"] + [f"{prof.R[c, i]:.6g}" for c in range(3)])
+            with open(path.rsplit(".", 1)[0] + "_gaussians.json", "w", encoding="utf-8") as g:
+                json.dump(fits, g, indent=1)
+        else:
+            json.dump(data, f, indent=1)
+    return data
+
+
+class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
+    """Export the skin's radial profile and a sum-of-Gaussians fit for real-time engines"""
+
+    bl_idname = "multilayer_skin.export_profile"
+    bl_label = "Export Skin Profile"
+    bl_options = {"REGISTER"}
+
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json;*.csv", options={"HIDDEN"})
+    format: bpy.props.EnumProperty(name="Format", items=[("JSON", "JSON", ""), ("CSV", "CSV", "")], default="JSON")
+
+    @classmethod
+    def poll(cls, context):
+        mat = getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+        return mat is not None and hasattr(mat, "multilayer_skin")
+
+    def execute(self, context):
+        mat = getattr(context, "material", None) or context.object.active_material
+        path = self.filepath
+        if self.format == "CSV" and path.endswith(".json"):
+            path = path[:-5] + ".csv"
+        try:
+            profile_export(mat.multilayer_skin, path, self.format)
+        except OSError as exc:
+            self.report({"ERROR"}, f"cannot write {path}: {exc.strerror}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Wrote {path}")
+        return {"FINISHED"}
+
+
+CLASSES = (MLS_OT_export_profile,)

@@ -1,0 +1,154 @@
+"""Preset operators and menu: apply, add (user directory), remove (user presets only). Blender only."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..addon.errors import InputError
+
+SKIN_KEYS = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_mm", "eta", "anisotropy")
+
+
+def _library():
+    from ..addon.presets import load_library
+    from .bake import user_preset_dir
+
+    return load_library(user_preset_dir())
+
+
+def _material(context):
+    return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+
+
+def apply_preset(material, name: str) -> None:
+    """Validate first, then set: an unknown or broken preset leaves the material untouched."""
+    lib = _library()
+    preset = lib.get(name)
+    s = material.multilayer_skin
+    values = {}
+    if preset.kind == "skin":
+        values = {k: getattr(preset.skin, k) for k in SKIN_KEYS}
+        values["dermis_semi_infinite"] = preset.skin.dermis_mm == float("inf")
+        if not values["dermis_semi_infinite"]:
+            values["dermis_mm"] = preset.skin.dermis_mm
+    else:
+        preset.stack  # validates
+    live = s.live_update
+    s.live_update = False
+    try:
+        for k, v in values.items():
+            setattr(s, k, v)
+        if "roughness" in preset.surface:
+            s.roughness = preset.surface["roughness"]
+        s.preset = preset.name
+    finally:
+        s.live_update = live
+
+
+class MLS_OT_preset_apply(bpy.types.Operator):
+    """Apply a skin preset to the active material's Multilayer Skin settings"""
+
+    bl_idname = "multilayer_skin.preset_apply"
+    bl_label = "Apply Skin Preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: bpy.props.StringProperty(name="Preset")
+
+    @classmethod
+    def poll(cls, context):
+        return _material(context) is not None
+
+    def execute(self, context):
+        try:
+            apply_preset(_material(context), self.name)
+        except InputError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Applied preset '{self.name}'")
+        return {"FINISHED"}
+
+
+class MLS_OT_preset_add(bpy.types.Operator):
+    """Save the current skin settings as a user preset (in the extension's user directory)"""
+
+    bl_idname = "multilayer_skin.preset_add"
+    bl_label = "Add Skin Preset"
+    bl_options = {"REGISTER"}
+
+    name: bpy.props.StringProperty(name="Name", default="my_skin")
+    description: bpy.props.StringProperty(name="Description", default="User skin preset")
+
+    @classmethod
+    def poll(cls, context):
+        return _material(context) is not None
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        from ..addon.presets import Preset, save_preset
+        from .bake import user_preset_dir
+
+        s = _material(context).multilayer_skin
+        name = self.name.strip().lower().replace(" ", "_")
+        try:
+            preset = Preset(name, "skin", self.name, self.description, "saved from Blender", s.to_params(), None,
+                            {"roughness": s.roughness}, "user")
+            from ..addon.presets import preset_from_dict
+
+            preset_from_dict(preset.to_dict(), f"preset '{name}'", "user")  # validate name and values
+            path = save_preset(preset, user_preset_dir())
+        except (InputError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Saved preset to {path}")
+        return {"FINISHED"}
+
+
+class MLS_OT_preset_remove(bpy.types.Operator):
+    """Remove a user preset (built-in presets cannot be removed)"""
+
+    bl_idname = "multilayer_skin.preset_remove"
+    bl_label = "Remove Skin Preset"
+    bl_options = {"REGISTER"}
+
+    name: bpy.props.StringProperty(name="Preset")
+
+    def execute(self, context):
+        lib = _library()
+        try:
+            preset = lib.get(self.name)
+        except InputError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        if preset.origin != "user" or preset.path is None:
+            self.report({"ERROR"}, f"'{self.name}' is a built-in preset and cannot be removed")
+            return {"CANCELLED"}
+        preset.path.unlink()
+        self.report({"INFO"}, f"Removed user preset '{self.name}'")
+        return {"FINISHED"}
+
+
+class MLS_MT_presets(bpy.types.Menu):
+    bl_idname = "MLS_MT_presets"
+    bl_label = "Skin Presets"
+
+    def draw(self, context):
+        layout = self.layout
+        try:
+            lib = _library()
+        except InputError as exc:
+            layout.label(text=str(exc), icon="ERROR")
+            return
+        for kind, title in (("skin", "Skin tones"), ("stack", "Measured media (Jensen 2001)")):
+            layout.label(text=title)
+            for p in lib.presets.values():
+                if p.kind == kind:
+                    op = layout.operator(MLS_OT_preset_apply.bl_idname, text=p.label + (" (user)" if p.origin == "user"
+                                                                                          else ""))
+                    op.name = p.name
+        for note in lib.notices:
+            layout.label(text=note, icon="INFO")
+
+
+CLASSES = (MLS_OT_preset_apply, MLS_OT_preset_add, MLS_OT_preset_remove, MLS_MT_presets)
