@@ -18,6 +18,7 @@ import time
 from typing import Callable
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from .colour_pipeline import delta_e2000
 from .fresnel import boundary_factor
@@ -176,7 +177,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     # naive 2-D grid FFT stacking (baseline)
     for n, h in ((128, 0.04), (256, 0.02)) if quick else ((128, 0.04), (256, 0.02), (256, 0.08), (512, 0.04)):
         ms, R = _median_ms(lambda: grid_fft_profile(stack, r, n, h), 1)
-        r_tot = np.array([np.trapz(R[c] * 2 * np.pi * r, r) for c in range(3)])
+        r_tot = np.array([trapezoid(R[c] * 2 * np.pi * r, r) for c in range(3)])
         add("2D grid FFT", f"N={n}, h={h} mm (extent {n * h:g} mm)", ms, R, r_tot, grid_fft_profile(stack, r_mc, n, h))
     # spectral sampling and the RGB shortcut (error of the RGB total against 1 nm sampling)
     ref_rgb = skin_total_rgb(preset.skin, ColourSettings(1.0))

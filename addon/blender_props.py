@@ -65,8 +65,12 @@ def _on_change(self, context) -> None:
         return
     node = _group_node(material)
     params = baked.get("params", {})
-    only_maps = all(abs(getattr(self, k) - params.get(k, getattr(self, k))) < 1e-12 for k in
-                    ("melanin_blend", "oxygenation", "epidermis_mm", "eta", "anisotropy", "dermis_mm"))
+    try:
+        now = self.to_params().to_dict()
+    except ValueError:
+        return
+    only_maps = all(k in ("melanin", "hemoglobin") or math.isclose(v, params.get(k, math.nan), rel_tol=1e-6)
+                    for k, v in now.items())
     if node is not None and only_maps and baked.get("lookups"):
         span = baked.get("span", 2.0)
         m = _map_value(self.melanin, params.get("melanin", self.melanin), span)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import fft
+from scipy.integrate import trapezoid
 from scipy.interpolate import CubicSpline
 
 
@@ -45,7 +46,7 @@ def inverse_hankel(spectrum: np.ndarray, grid: LogGrid) -> np.ndarray:
 
 def value_at_origin(spectrum: np.ndarray, grid: LogGrid) -> np.ndarray:
     """f(0) = (1/2π)∫F(k) k dk = (1/2π)∫F k² d(ln k), trapezoid on the log grid (C,)."""
-    return np.trapz(spectrum * grid.k**2, dx=grid.dln, axis=-1) / (2.0 * np.pi)
+    return trapezoid(spectrum * grid.k**2, dx=grid.dln, axis=-1) / (2.0 * np.pi)
 
 
 def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarray) -> np.ndarray:

@@ -73,15 +73,19 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
     mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
     old = find_group(material)
     backup = old.copy() if old is not None else None
+    old_name = old.name if old is not None else None
+    nodes_before = {n.name for n in material.node_tree.nodes}
     try:
         apply_to_material(material, res.to_json(), lk_json, s.roughness, mmpu)
     except Exception:
-        if old is not None and backup is not None:
+        for n in [n for n in material.node_tree.nodes if n.name not in nodes_before]:
+            material.node_tree.nodes.remove(n)
+        if old is not None:
             for n in material.node_tree.nodes:
                 if n.bl_idname == "ShaderNodeGroup" and n.node_tree == old:
                     n.node_tree = backup
             bpy.data.node_groups.remove(old)
-            backup.name = old.name if old.name else backup.name
+            backup.name = old_name
         raise
     if backup is not None:
         bpy.data.node_groups.remove(backup)
@@ -116,9 +120,9 @@ class MLS_OT_bake(bpy.types.Operator):
         wm.progress_begin(0, 1)
         try:
             rec = bake_material(mat, self.lookups, context.scene, progress=wm.progress_update)
-        except (InputError, ValueError) as exc:
+        except Exception as exc:  # noqa: BLE001 - every failure is reported; the material was restored
             mat.multilayer_skin.last_error = str(exc)
-            self.report({"ERROR"}, str(exc))
+            self.report({"ERROR"}, f"Bake failed, material unchanged: {exc}")
             return {"CANCELLED"}
         finally:
             wm.progress_end()

@@ -114,7 +114,7 @@ def test_rgb_profile_integrates_to_rgb_total():
     prof, spectral = skin_profile(SkinParameters(melanin=0.05))
     r = prof.r_mm
     for c in range(3):
-        integral = np.trapz(prof.R[c] * 2 * np.pi * r, r)
+        integral = np.sum(0.5 * (prof.R[c][1:] * r[1:] + prof.R[c][:-1] * r[:-1]) * np.diff(r)) * 2 * np.pi
         assert integral == pytest.approx(prof.R_total[c], rel=0.02)
     assert np.all(prof.R >= 0)
     assert prof.R_total == pytest.approx(skin_total_rgb(SkinParameters(melanin=0.05), model="multipole"), rel=1e-10)
