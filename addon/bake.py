@@ -15,7 +15,7 @@ import numpy as np
 
 from .cycles_model import METHODS, calibration, semantics, to_version
 from .errors import InputError
-from .fit import FitResult, comparison_radii, fit_lobes, target_cdf
+from .fit import FitResult, comparison_radii, fit_lobes, profile_cdf
 from .layers import Stack
 from .profile import BEST_MODEL, Profile, compute_profile
 from .skin import SkinParameters
@@ -106,8 +106,7 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     totals = target.R_total
     if np.any(totals <= 0):
         raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
-    cdf = target_cdf(target.r_mm, target.R)
-    cdf *= (totals / np.maximum(cdf[:, -1], 1e-300))[:, None]  # tail beyond the grid (< tolerance) folded in
+    cdf = profile_cdf(target)
     radii = comparison_radii(target.r_mm, cdf, totals)
     tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
     cal = calibration()

@@ -187,3 +187,33 @@ def read_exr_mean(path: str) -> np.ndarray:
     px = inp.read_image(format="float")
     inp.close()
     return np.asarray(px, dtype=float)[..., :3].reshape(-1, 3).mean(axis=0)
+
+
+def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 2048):
+    """Render a baked Multilayer Skin group with the radial-CDF recipe (1 scene unit = 1 mm).
+
+    The group's specular layer is switched off for the measurement (its highlight would land in the
+    camera pixel). Returns (mean CDF (3, n), noise estimate (3, n) from the seed-to-seed spread).
+    """
+    bpy = _bpy()
+    from ..nodes.skin_group import apply_to_material
+
+    def make():
+        mat = bpy.data.materials.new("baked")
+        node = apply_to_material(mat, bake_json, None, 0.4, 1.0)
+        for inner in node.node_tree.nodes:
+            if inner.bl_idname == "ShaderNodeBsdfPrincipled":
+                _input(inner, "Specular IOR Level").default_value = 0.0
+        return mat
+
+    runs = []
+    for seed in seeds:
+        rig = cdf_rig(make, samples=samples, seed=seed)
+        vals = []
+        for a in radii_mm:
+            rig.set_hole(float(a))
+            vals.append(rig.render())
+        runs.append(np.array(vals).T)
+    runs = np.array(runs)
+    noise = runs.std(axis=0, ddof=1) if len(seeds) > 1 else np.zeros_like(runs[0])
+    return runs.mean(axis=0), noise

@@ -52,6 +52,13 @@ def target_cdf(r_mm: np.ndarray, R: np.ndarray) -> np.ndarray:
     return np.concatenate([np.zeros((R.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
+def profile_cdf(profile) -> np.ndarray:
+    """CDF of a Profile on its own radii, with the (tolerance-small) tail beyond the grid folded in so
+    that C(r_max) equals the exact total."""
+    cdf = target_cdf(profile.r_mm, profile.R)
+    return cdf * (profile.R_total / np.maximum(cdf[:, -1], 1e-300))[:, None]
+
+
 def comparison_radii(r_mm: np.ndarray, cdf: np.ndarray, total: np.ndarray) -> np.ndarray:
     """Per channel, N_POINTS log-spaced radii spanning CDF_RANGE of the normalised target."""
     out = np.zeros((cdf.shape[0], N_POINTS))

@@ -130,37 +130,16 @@ def test_closed_loop_cycles_cdf(baked):
     """Render the baked SSS with the radial-CDF recipe and compare with the target layered profile's CDF.
 
     Bound per point: the bake's own reported fit error for that channel + 4 × the measured render noise
-    (two seeds) + the calibration noise (±0.001 per value, blender.md §2).
+    (seed-to-seed spread of two renders) + the calibration table's noise (±0.001 per value, blender.md §2,
+    taken as 0.003 for interpolation).
     """
-    from multilayer_skin.addon import cycles_harness as H
-    from multilayer_skin.addon.fit import target_cdf
-    from multilayer_skin.nodes.skin_group import apply_to_material
+    from multilayer_skin.addon.cycles_harness import measure_baked_cdf
+    from multilayer_skin.addon.fit import profile_cdf
 
     target = baked.target
-    cdf = target_cdf(target.r_mm, target.R)
-    cdf *= (target.R_total / cdf[:, -1])[:, None]
+    cdf = profile_cdf(target)
     radii = [0.1, 0.3, 1.0, 3.0]
-
-    def make():
-        mat = bpy.data.materials.new("baked")
-        apply_to_material(mat, baked.to_json(), None, 0.4, 1.0)  # 1 mm per unit: the rig's slab is in mm
-        for n in mat.node_tree.nodes:
-            if n.bl_idname == "ShaderNodeGroup":
-                for inner in n.node_tree.nodes:
-                    if inner.bl_idname == "ShaderNodeBsdfPrincipled":
-                        inner.inputs["Specular IOR Level"].default_value = 0.0  # no highlight in the measurement
-        return mat
-
-    values = []
-    for seed in (1, 2):
-        rig = H.cdf_rig(make, samples=2048, seed=seed)
-        vals = []
-        for a in radii:
-            rig.set_hole(a)
-            vals.append(rig.render())
-        values.append(np.array(vals).T)  # (3, radii)
-    measured = 0.5 * (values[0] + values[1])
-    noise = np.abs(values[0] - values[1]) / math.sqrt(2)
+    measured, noise = measure_baked_cdf(baked.to_json(), radii)
     for c in range(3):
         want = np.interp(radii, target.r_mm, cdf[c])
         bound = baked.fit_error[c]["max_cdf_error"] * target.R_total[c] + 4 * noise[c] + 0.003

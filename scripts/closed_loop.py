@@ -1,0 +1,58 @@
+"""Per skin preset: bake, render the baked SSS in Cycles (radial CDF), compare with the target layered CDF.
+
+    .venv/bin/python scripts/closed_loop.py [--presets a,b] [--json]
+
+Prints, per preset: lobes, method, the bake's reported fit error (max CDF error) and the measured
+Cycles-vs-target CDF error at 0.1, 0.3, 1 and 3 mm (fractions of each channel's total).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+RADII = [0.1, 0.3, 1.0, 3.0]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--presets")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    from multilayer_skin.addon.bake import bake
+    from multilayer_skin.addon.cycles_harness import measure_baked_cdf
+    from multilayer_skin.addon.fit import profile_cdf
+    from multilayer_skin.addon.presets import load_library
+
+    lib = load_library()
+    names = args.presets.split(",") if args.presets else [p.name for p in lib.presets.values() if p.kind == "skin"]
+    rows = []
+    for name in names:
+        res = bake(lib.get(name).skin, "skin")
+        t = res.target
+        cdf = profile_cdf(t)
+        measured, noise = measure_baked_cdf(res.to_json(), RADII)
+        want = np.array([np.interp(RADII, t.r_mm, cdf[c]) for c in range(3)])
+        err = np.max(np.abs(measured - want), axis=1) / t.R_total
+        rows.append({"preset": name, "method": res.method, "lobes": len(res.lobes),
+                     "fit_error": [e["max_cdf_error"] for e in res.fit_error], "cycles_vs_target": err.tolist(),
+                     "noise": (noise.max(axis=1) / t.R_total).tolist()})
+        print(f"{name}: {res.method}, {len(res.lobes)} lobe(s), fit error "
+              + "/".join(f"{e['max_cdf_error']:.3f}" for e in res.fit_error) + ", measured Cycles vs target "
+              + "/".join(f"{x:.3f}" for x in err), file=sys.stderr, flush=True)
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print("| preset | method | lobes | fit error R/G/B (max CDF) | measured Cycles vs target R/G/B |")
+        print("|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['preset']} | {r['method']} | {r['lobes']} | " + " / ".join(f"{x:.3f}" for x in r["fit_error"])
+                  + " | " + " / ".join(f"{x:.3f}" for x in r["cycles_vs_target"]) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
