@@ -9,8 +9,6 @@ relative error of the total and the worst relative error over those radii.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .bench import homogeneous_equivalent
@@ -66,7 +64,7 @@ def accuracy_rows(photons: int = 200_000, presets: list[str] | None = None, seed
                         "mc_R_total": float(mc.R_total[0]), "mc_R_total_se": float(mc.R_total_se[0]),
                         "R_total": float(p.R_total[0]),
                         "total_error": float(p.R_total[0] / mc.R_total[0] - 1),
-                        "profile_error": float(np.max(np.abs(p.R[0][ok] / mc.R[0][ok] - 1))) if ok.any() else math.nan,
+                        "profile_error": float(np.max(np.abs(p.R[0][ok] / mc.R[0][ok] - 1))) if ok.any() else None,
                         "r_range_mm": [float(r[0]), float(r[-1])],
                     })
                 say(f"{name} {lam:g} nm g={g}: MC {mc.R_total[0]:.4f} ± {mc.R_total_se[0]:.4f}")
@@ -82,7 +80,7 @@ def summary(rows: list[dict]) -> list[dict]:
             if not sel:
                 continue
             te = np.array([abs(r["total_error"]) for r in sel])
-            pe = np.array([r["profile_error"] for r in sel if np.isfinite(r["profile_error"])])
+            pe = np.array([r["profile_error"] for r in sel if r["profile_error"] is not None])
             out.append({"model": model, "combine": combine, "g": g, "max_total_error": float(te.max()),
                         "mean_total_error": float(te.mean()), "max_profile_error": float(pe.max()) if pe.size else None,
                         "median_profile_error": float(np.median(pe)) if pe.size else None, "cases": len(sel)})

@@ -89,10 +89,11 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
 
 def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
          max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
-         settings: ColourSettings | None = None) -> BakeResult:
+         settings: ColourSettings | None = None, min_lobes: int = 1) -> BakeResult:
     """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
 
-    ``method=None`` tries both random-walk methods and keeps the better fit.
+    ``method=None`` tries both random-walk methods and keeps the better fit. ``min_lobes`` = ``max_lobes``
+    fixes the lobe count (used by the map lookups, whose samples must match the preset's bake).
     """
     t0 = time.perf_counter()
     sem = semantics(blender_version)
@@ -114,7 +115,7 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     for m in ([method] if method else list(METHODS)):
         resp = cal[m]
         previous = None
-        for n in range(1, max_lobes + 1):
+        for n in range(max(1, min(min_lobes, max_lobes)), max_lobes + 1):
             fit = fit_lobes(resp, totals, radii, tc, n)
             score = float(fit.max_cdf_error.max())
             if best is None or score < best[2] - 1e-4:

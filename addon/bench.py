@@ -21,13 +21,12 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from .colour_pipeline import delta_e2000
-from .fresnel import boundary_factor
 from .hankel import resample
 from .layers import Layer, Stack
 from .montecarlo import simulate_stack
 from .multipole import slab_profile_images, slab_spectra_truncated
 from .presets import load_library
-from .profile import compute_profile, plan_grid, stack_spectra
+from .profile import compute_profile, plan_grid
 from .hankel import inverse_hankel, value_at_origin
 from .skin import skin_stack
 from .spectral_profile import ColourSettings, skin_total_rgb
@@ -58,24 +57,29 @@ def homogeneous_equivalent(stack: Stack, depth_mm: float = 1.0) -> Stack:
                  stack.outside_eta, stack.channels)
 
 
-def truncated_profile(stack: Stack, r: np.ndarray, n_images: int) -> np.ndarray:
-    """Multipole with 2n + 1 image pairs per finite layer instead of the closed form, same stacking/inversion."""
-    grid = plan_grid(stack, 1e-4)
+def truncated_spectra(stack: Stack, k: np.ndarray, n_images: int):
+    """Stack spectra with 2n + 1 image pairs per finite layer instead of the closed form (same stacking)."""
+    from .multipole import slab_spectra
+
     parts = []
     for i, layer in enumerate(stack.layers):
         a_t, a_b = stack.boundary_factors(i)
         args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
         if layer.is_semi_infinite:
-            from .multipole import slab_spectra
-
-            rd, td, coll = slab_spectra(*args, a_t, a_b, grid.k)
-            ru, tu, _ = slab_spectra(*args, a_b, a_t, grid.k)
+            rd, td, coll = slab_spectra(*args, a_t, a_b, k)
+            ru, tu, _ = slab_spectra(*args, a_b, a_t, k)
         else:
-            rd, td = slab_spectra_truncated(*args, a_t, a_b, grid.k, n_images)
-            ru, tu = slab_spectra_truncated(*args, a_b, a_t, grid.k, n_images)
+            rd, td = slab_spectra_truncated(*args, a_t, a_b, k, n_images)
+            ru, tu = slab_spectra_truncated(*args, a_b, a_t, k, n_images)
             coll = np.zeros(layer.channels)
         parts.append(StackSpectra(rd, td, ru, tu, coll))
-    spec = combine_layers(parts)
+    return combine_layers(parts)
+
+
+def truncated_profile(stack: Stack, r: np.ndarray, n_images: int) -> np.ndarray:
+    """Multipole R(r) with a fixed number of image pairs, same k-grid and inversion as the product."""
+    grid = plan_grid(stack, 1e-4)
+    spec = truncated_spectra(stack, grid.k, n_images)
     return resample(inverse_hankel(spec.R_down, grid), value_at_origin(spec.R_down, grid), grid, r)
 
 
@@ -150,29 +154,23 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         ms, p = _median_ms(lambda: compute_profile(stack, r, tolerance=tol), reps)
         add("multipole", f"closed form, tol {tol:g} (n_k {p.grid['n_k']})", ms, p.R, p.R_total,
             compute_profile(stack, r_mc, tolerance=tol).R)
+    compute_profile(stack, [0.0], model="multipole-ad")  # import iadpython outside the timing
+    from .adding_doubling import _totals
+
+    def improved():
+        _totals.cache_clear()
+        return compute_profile(stack, r, model="multipole-ad")
+
+    ms, p = _median_ms(improved, reps)
+    add("multipole-ad", "multipole shape, adding-doubling totals", ms, p.R, p.R_total,
+        compute_profile(stack, r_mc, model="multipole-ad").R)
     ms, p = _median_ms(lambda: compute_profile(stack, r, combine="symmetric"), reps)
     add("multipole", "symmetric stacking (D&J 2005)", ms, p.R, p.R_total,
         compute_profile(stack, r_mc, combine="symmetric").R)
     # multipole with a fixed number of image pairs
     for n_img in (0, 1, 2, 5, 10):
         ms, R = _median_ms(lambda: truncated_profile(stack, r, n_img), reps)
-        tot = stack_spectra(stack, np.array([0.0])).R_down[:, 0]  # not used: totals from the truncated spectra below
-        grid0 = np.array([0.0])
-        parts = []
-        for i, layer in enumerate(stack.layers):
-            a_t, a_b = stack.boundary_factors(i)
-            args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
-            if layer.is_semi_infinite:
-                from .multipole import slab_spectra
-
-                rd, td, coll = slab_spectra(*args, a_t, a_b, grid0)
-                ru, tu, _ = slab_spectra(*args, a_b, a_t, grid0)
-            else:
-                rd, td = slab_spectra_truncated(*args, a_t, a_b, grid0, n_img)
-                ru, tu = slab_spectra_truncated(*args, a_b, a_t, grid0, n_img)
-                coll = np.zeros(layer.channels)
-            parts.append(StackSpectra(rd, td, ru, tu, coll))
-        tot = combine_layers(parts).R_down[:, 0]
+        tot = truncated_spectra(stack, np.array([0.0]), n_img).R_down[:, 0]
         add("multipole", f"{2 * n_img + 1} image pairs", ms, R, tot, truncated_profile(stack, r_mc, n_img))
     # naive 2-D grid FFT stacking (baseline)
     for n, h in ((128, 0.04), (256, 0.02)) if quick else ((128, 0.04), (256, 0.02), (256, 0.08), (512, 0.04)):
@@ -180,7 +178,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         r_tot = np.array([trapezoid(R[c] * 2 * np.pi * r, r) for c in range(3)])
         add("2D grid FFT", f"N={n}, h={h} mm (extent {n * h:g} mm)", ms, R, r_tot, grid_fft_profile(stack, r_mc, n, h))
     # spectral sampling and the RGB shortcut (error of the RGB total against 1 nm sampling)
-    ref_rgb = skin_total_rgb(preset.skin, ColourSettings(1.0))
+    ref_rgb = skin_total_rgb(preset.skin, ColourSettings(1.0), model="multipole")
     for label, cs in (("5 nm", ColourSettings(5.0)), ("20 nm (default)", ColourSettings(20.0)),
                       ("40 nm", ColourSettings(40.0)), ("RGB shortcut", ColourSettings(rgb_shortcut=True))):
         from .spectral_profile import skin_profile

@@ -9,13 +9,13 @@ import json
 
 import bpy
 
+from .blender_props import active_material
 
-def _material(context):
-    return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+
 
 
 def draw_skin(layout, context) -> None:
-    mat = _material(context)
+    mat = active_material(context)
     if mat is None or not hasattr(mat, "multilayer_skin"):
         layout.label(text="No material")
         return
@@ -94,7 +94,7 @@ class MLS_PT_material(bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        return _material(context) is not None
+        return active_material(context) is not None
 
     def draw(self, context):
         draw_skin(self.layout, context)
@@ -110,7 +110,7 @@ class MLS_PT_shader_editor(bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         space = context.space_data
-        return getattr(space, "tree_type", "") == "ShaderNodeTree" and _material(context) is not None
+        return getattr(space, "tree_type", "") == "ShaderNodeTree" and active_material(context) is not None
 
     def draw(self, context):
         draw_skin(self.layout, context)

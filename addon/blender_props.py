@@ -22,6 +22,11 @@ LAST_UPDATE_MS = {"value": 0.0}
 _PENDING: set[str] = set()
 
 
+def active_material(context):
+    """The material the UI acts on: the Properties editor's, else the active object's active material."""
+    return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+
+
 def skin_parameters(settings) -> SkinParameters:
     return SkinParameters(
         melanin=settings.melanin, melanin_blend=settings.melanin_blend, hemoglobin=settings.hemoglobin,

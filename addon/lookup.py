@@ -55,14 +55,16 @@ def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int
     cr, rr = [], []
     for x in xs:
         value = float(map_to_value(getattr(params, key), x, span, key))
-        res = bake(params.replace(**{key: value}), "skin", method=_method(base), max_lobes=len(base.lobes),
-                   tolerance=1.0, **bake_kw)
-        c, r = _values(res)
-        if c.shape != c0.shape:  # lobe count must match the preset's bake
-            c, r = np.resize(c, c0.shape), np.resize(r, r0.shape)
+        c, r = _values(_bake_like(params.replace(**{key: value}), base, **bake_kw))
         cr.append(np.divide(c, c0, out=np.ones_like(c), where=c0 > 0))
         rr.append(np.divide(r, r0, out=np.ones_like(r), where=r0 > 0))
     return Lookup(key, xs, np.array(cr), np.array(rr), span)
+
+
+def _bake_like(params: SkinParameters, base: BakeResult, **bake_kw) -> BakeResult:
+    """Bake with the same method and number of lobes as ``base``."""
+    n = len(base.lobes)
+    return bake(params, "skin", method=_method(base), max_lobes=n, min_lobes=n, tolerance=1.0, **bake_kw)
 
 
 def _method(res: BakeResult) -> str:
@@ -76,9 +78,7 @@ def lookup_error(params: SkinParameters, base: BakeResult, lookup: Lookup, **bak
     mids = 0.5 * (lookup.x[1:] + lookup.x[:-1])
     for m in mids:
         value = float(map_to_value(getattr(params, lookup.key), m, lookup.span, lookup.key))
-        res = bake(params.replace(**{lookup.key: value}), "skin", method=_method(base), max_lobes=len(base.lobes),
-                   tolerance=1.0, **bake_kw)
-        c, r = _values(res)
+        c, r = _values(_bake_like(params.replace(**{lookup.key: value}), base, **bake_kw))
         cr, rr = lookup.evaluate(m)
         worst_c = max(worst_c, float(np.max(np.abs(cr * c0 / c - 1))))
         worst_r = max(worst_r, float(np.max(np.abs(rr * r0 / r - 1))))

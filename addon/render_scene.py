@@ -28,16 +28,10 @@ def _bpy():
 def build_scene(resolution=(320, 200), samples=32, seed=0):
     """Reset and build the default scene; returns the scene."""
     bpy = _bpy()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
+    from .cycles_harness import reset_scene
+
+    sc = reset_scene(samples, seed)  # empty file, Cycles CPU, fixed seed, no denoise/adaptive
     cy = sc.cycles
-    cy.device = "CPU"
-    cy.samples = samples
-    cy.use_adaptive_sampling = False
-    cy.use_denoising = False
-    cy.seed = seed
-    cy.use_animated_seed = False
     cy.max_bounces = 16
     cy.volume_bounces = 0
     cy.transparent_max_bounces = 16
@@ -48,9 +42,7 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     sc.render.film_transparent = True
     sc.unit_settings.scale_length = MM_PER_UNIT / 1000.0
     sc.view_settings.view_transform = "AgX"
-    world = bpy.data.worlds.new("World")
-    world.color = (0.02, 0.02, 0.025)
-    sc.world = world
+    sc.world.color = (0.02, 0.02, 0.025)
     # head: Suzanne + subdivision
     mesh = bpy.data.meshes.new("HeadMesh")
     import bmesh

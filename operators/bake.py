@@ -8,6 +8,7 @@ import math
 import bpy
 import numpy as np
 
+from ..addon.blender_props import active_material
 from ..addon.errors import InputError
 
 
@@ -111,11 +112,11 @@ class MLS_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        mat = getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+        mat = active_material(context)
         return mat is not None and mat.node_tree is not None
 
     def execute(self, context):
-        mat = getattr(context, "material", None) or context.object.active_material
+        mat = active_material(context)
         wm = context.window_manager
         wm.progress_begin(0, 1)
         try:

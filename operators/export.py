@@ -6,6 +6,8 @@ import csv
 import json
 
 import bpy
+
+from ..addon.blender_props import active_material
 from bpy_extras.io_utils import ExportHelper
 
 
@@ -47,11 +49,11 @@ class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        mat = getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+        mat = active_material(context)
         return mat is not None and hasattr(mat, "multilayer_skin")
 
     def execute(self, context):
-        mat = getattr(context, "material", None) or context.object.active_material
+        mat = active_material(context)
         path = self.filepath
         if self.format == "CSV" and path.endswith(".json"):
             path = path[:-5] + ".csv"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..addon.blender_props import active_material
 from ..addon.errors import InputError
 
 SKIN_KEYS = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_mm", "eta", "anisotropy")
@@ -16,8 +17,6 @@ def _library():
     return load_library(user_preset_dir())
 
 
-def _material(context):
-    return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
 
 
 def apply_preset(material, name: str) -> None:
@@ -56,11 +55,11 @@ class MLS_OT_preset_apply(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _material(context) is not None
+        return active_material(context) is not None
 
     def execute(self, context):
         try:
-            apply_preset(_material(context), self.name)
+            apply_preset(active_material(context), self.name)
         except InputError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -80,7 +79,7 @@ class MLS_OT_preset_add(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _material(context) is not None
+        return active_material(context) is not None
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
@@ -89,7 +88,7 @@ class MLS_OT_preset_add(bpy.types.Operator):
         from ..addon.presets import Preset, save_preset
         from .bake import user_preset_dir
 
-        s = _material(context).multilayer_skin
+        s = active_material(context).multilayer_skin
         name = self.name.strip().lower().replace(" ", "_")
         try:
             preset = Preset(name, "skin", self.name, self.description, "saved from Blender", s.to_params(), None,

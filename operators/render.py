@@ -16,6 +16,8 @@ import tempfile
 
 import bpy
 
+from ..addon.blender_props import active_material
+
 _PROGRESS = re.compile(r"\[(\d+)/(\d+)\] (.*)")
 
 
@@ -49,11 +51,11 @@ class MLS_OT_render_comparison(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        mat = getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
+        mat = active_material(context)
         return mat is not None and hasattr(mat, "multilayer_skin")
 
     def execute(self, context):
-        mat = getattr(context, "material", None) or context.object.active_material
+        mat = active_material(context)
         out = bpy.path.abspath(self.directory) if self.directory else tempfile.mkdtemp(prefix="multilayer_skin_")
         from ..addon.errors import InputError
         from ..addon.render_job import check_output_dir

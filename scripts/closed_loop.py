@@ -26,6 +26,7 @@ def main() -> int:
     from multilayer_skin.addon.cycles_harness import measure_baked_cdf
     from multilayer_skin.addon.fit import profile_cdf
     from multilayer_skin.addon.presets import load_library
+    from multilayer_skin.addon.render_job import stdout_to_stderr
 
     lib = load_library()
     names = args.presets.split(",") if args.presets else [p.name for p in lib.presets.values() if p.kind == "skin"]
@@ -34,7 +35,8 @@ def main() -> int:
         res = bake(lib.get(name).skin, "skin")
         t = res.target
         cdf = profile_cdf(t)
-        measured, noise = measure_baked_cdf(res.to_json(), RADII)
+        with stdout_to_stderr():  # Blender logs each render to fd 1
+            measured, noise = measure_baked_cdf(res.to_json(), RADII)
         want = np.array([np.interp(RADII, t.r_mm, cdf[c]) for c in range(3)])
         err = np.max(np.abs(measured - want), axis=1) / t.R_total
         rows.append({"preset": name, "method": res.method, "lobes": len(res.lobes),

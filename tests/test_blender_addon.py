@@ -141,3 +141,18 @@ def test_build_extension_zip(tmp_path):
     assert not any(n.startswith(("tests/", ".venv/", "scripts/")) for n in names)
     assert any(n.startswith("wheels/scipy") and "cp313" in n for n in names)
     assert any(n.startswith("wheels/colour_science") for n in names)
+
+
+@pytest.mark.slow
+def test_render_comparison_job_command(addon, tmp_path):
+    """The Render Comparison button runs the job in a separate process; its command line works."""
+    from multilayer_skin.operators.render import job_command
+
+    mat = bpy.data.materials.new("Skin")
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
+    cmd = job_command(mat.multilayer_skin, str(tmp_path / "frames"), resolution=(24, 16), samples=1)
+    assert cmd[:3] == [sys.executable, "-m", "multilayer_skin"] and "--preset" in cmd
+    res = subprocess.run(cmd + ["--models", "brdf,multipole"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (tmp_path / "frames" / "multipole.png").is_file() and "[1/" in res.stderr

@@ -56,3 +56,20 @@ def test_mixed_indices_rejected():
     st = Stack((Layer.create([0.1], [4.5], 0.25, 1.4), Layer.create([0.05], [3.0], math.inf, 1.44)))
     with pytest.raises(InputError, match="one refractive index"):
         compute_profile(st, model="multipole-ad")
+
+
+def test_accuracy_command_json():
+    """`accuracy` rows and summary; radii where the MC is too noisy give null, never NaN."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "multilayer_skin", "accuracy", "--photons", "3000", "--presets",
+                          "fitzpatrick_vi", "--json"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = json.loads(res.stdout)
+    assert len(out["rows"]) == 2 * 3 * 4  # g × wavelengths × models
+    models = {s["model"] for s in out["summary"]}
+    assert models == {"dipole", "multipole", "multipole-ad"}
+    best = min(out["summary"], key=lambda s: s["max_total_error"])
+    assert best["model"] == "multipole-ad"

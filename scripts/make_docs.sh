@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Regenerate every measured table and figure of the README (about 15 minutes on 2 cores):
+# spectral sampling, speed/error bench + Pareto plot, model error vs Monte Carlo, bake closed loop,
+# comparison renders of a light and a dark preset, Monte Carlo speed; then splice them into README.md.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+./scripts/bootstrap.sh
+B=.venv/bin/multilayer-skin
+mkdir -p docs
+$B spectral-error > docs/spectral_error.md
+$B bench --plot docs/bench_pareto.png --json > docs/bench.json
+$B accuracy --photons 200000 --json > docs/accuracy.json
+.venv/bin/python scripts/closed_loop.py > docs/closed_loop.md
+for p in fitzpatrick_iii fitzpatrick_vi; do
+  tmp=$(mktemp -d)
+  $B render --preset "$p" --out "$tmp"
+  mkdir -p "docs/render_$p"
+  cp "$tmp"/{contact_sheet.png,report.md,metrics.json,profile.png} "docs/render_$p/"
+done
+$B reference --stack tests/data/two_layer_skin.toml --photons 1000000 --r-mm 0.1,0.5,1,2,5 > docs/mc_speed.txt
+.venv/bin/python scripts/splice_readme.py

@@ -1,0 +1,68 @@
+"""Write the measured tables of docs/ into README.md between <!-- NAME --> … <!-- /NAME --> markers."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+
+
+def fmt(v):
+    return "—" if v is None else f"{v:.2e}"
+
+
+def pct(v):
+    return "—" if v is None else f"{100 * v:.1f} %"
+
+
+def bench() -> str:
+    rows = json.loads((DOCS / "bench.json").read_text())
+    out = ["| method | setting | median time (ms) | error vs converged | error vs MC (totals) | R(r) vs MC |",
+           "|---|---|---|---|---|---|"]
+    out += [f"| {r['method']} | {r['setting']} | {fmt(r['time_ms'])} | {fmt(r['error_vs_converged'])} | "
+            f"{fmt(r['error_vs_mc'])} | {fmt(r.get('profile_error_vs_mc'))} |" for r in rows]
+    return "\n".join(out)
+
+
+def accuracy() -> str:
+    d = json.loads((DOCS / "accuracy.json").read_text())
+    out = ["| model | stacking | MC anisotropy | max total error | mean total error | max R(r) error | median R(r) error |",
+           "|---|---|---|---|---|---|---|"]
+    out += [f"| {s['model']} | {s['combine']} | g = {s['g']:g} | {pct(s['max_total_error'])} | "
+            f"{pct(s['mean_total_error'])} | {pct(s['max_profile_error'])} | {pct(s['median_profile_error'])} |"
+            for s in d["summary"]]
+    return "\n".join(out)
+
+
+def render(preset: str) -> str:
+    m = json.loads((DOCS / f"render_{preset}" / "metrics.json").read_text())
+    out = ["| model | ΔE2000 mean | ΔE2000 p95 | render time (s) | samples |", "|---|---|---|---|---|"]
+    for name, d in m["models"].items():
+        mean = f"{d['delta_e_mean']:.2f}" if d.get("delta_e_mean") is not None else "—"
+        p95 = f"{d['delta_e_p95']:.2f}" if d.get("delta_e_p95") is not None else "—"
+        out.append(f"| {d['label']} | {mean} | {p95} | {d['render_s']:.1f} | {d['samples']} |")
+    out.append(f"\nTotal {m['total_s']} s for {m['resolution'][0]}×{m['resolution'][1]} px.")
+    return "\n".join(out)
+
+
+def main() -> None:
+    parts = {
+        "SPECTRAL": (DOCS / "spectral_error.md").read_text().strip(),
+        "BENCH": bench(),
+        "ACCURACY": accuracy(),
+        "CLOSEDLOOP": (DOCS / "closed_loop.md").read_text().strip(),
+        "RENDER_III": render("fitzpatrick_iii"),
+        "RENDER_VI": render("fitzpatrick_vi"),
+    }
+    text = (ROOT / "README.md").read_text()
+    for key, body in parts.items():
+        text = re.sub(rf"<!-- {key} -->.*?<!-- /{key} -->", f"<!-- {key} -->\n{body}\n<!-- /{key} -->", text,
+                      flags=re.S)
+    (ROOT / "README.md").write_text(text)
+
+
+if __name__ == "__main__":
+    main()
