@@ -91,15 +91,21 @@ def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 51
     return obj
 
 
-def sss_node_material(name: str, method: str, albedo, radius, ior: float = 1.4, roughness: float = 1.0,
-                      anisotropy: float = 0.0):
-    """A material whose surface is one Subsurface Scattering node (no specular layer)."""
+def empty_material(name: str):
+    """A new material with only a Material Output node; returns (material, output node)."""
     bpy = _bpy()
     mat = bpy.data.materials.new(name)
     nt = mat.node_tree
     for n in list(nt.nodes):
         nt.nodes.remove(n)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    return mat, nt.nodes.new("ShaderNodeOutputMaterial")
+
+
+def sss_node_material(name: str, method: str, albedo, radius, ior: float = 1.4, roughness: float = 1.0,
+                      anisotropy: float = 0.0):
+    """A material whose surface is one Subsurface Scattering node (no specular layer)."""
+    mat, out = empty_material(name)
+    nt = mat.node_tree
     sss = nt.nodes.new("ShaderNodeSubsurfaceScattering")
     sss.falloff = method
     set_sss_inputs(sss, albedo, radius, ior, roughness, anisotropy)

@@ -156,12 +156,10 @@ def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: fl
 def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, surface: str, roughness: float,
                      mm_per_unit: float | None = None):
     """Homogeneous volume with RGB coefficients (1/mm → 1/unit) and a boundary surface."""
-    bpy = _bpy()
-    mat = bpy.data.materials.new(name)
+    from .cycles_harness import empty_material
+
+    mat, out = empty_material(name)
     nt = mat.node_tree
-    for n in list(nt.nodes):
-        nt.nodes.remove(n)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
     sa = np.asarray(sigma_a_mm, float) * (mm_per_unit or MM_PER_UNIT)
     ss = np.asarray(sigma_s_mm, float) * (mm_per_unit or MM_PER_UNIT)
     absn = nt.nodes.new("ShaderNodeVolumeAbsorption")
