@@ -214,8 +214,10 @@ def profile_plot(path: Path, targets: dict, title: str) -> None:
     ax.legend(fontsize=7, ncol=2)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba(), dtype=np.float32) / 255.0  # written with OpenImageIO below
     plt.close(fig)
+    _write_png(path, rgba[..., :3])
 
 
 def run(params, preset_name: str | None, out_dir, models, resolution=None, samples=None, seed: int = 0,
