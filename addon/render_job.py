@@ -256,6 +256,10 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             raise InputError(f"no object named {object_name!r} in {scene_file}", where="--object")
     t_start = time.time()
     steps = Progress(len(models) + 2, quiet)
+    # One anisotropy for every model: the reference's (draft: the similarity equivalent g = 0, so the volume
+    # walk stays affordable; final: the preset's own g). Bakes use it through the adding-doubling totals.
+    g_ref = params.anisotropy if q["g"] is None else q["g"]
+    params = params.replace(anisotropy=g_ref)
     settings = ColourSettings(working_space=working_space)
     lam = settings.wavelengths()
     spectral = skin_stack(params, lam)
@@ -272,7 +276,6 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         res = bake(eq, "stack", max_lobes=1, model="dipole", settings=settings)
         bakes["dipole"], targets["dipole"] = res.to_json(), res.target
     steps.step("baked the models")
-    g_ref = params.anisotropy if q["g"] is None else q["g"]
     bands = band_coefficients(params, lam, rgb_total, r_lam)
     metrics = {"preset": preset_name, "skin": params.to_dict(), "resolution": list(resolution), "samples": samples,
                "seed": seed, "quality": quality, "working_space": working_space, "view_transform_png": "AgX",
@@ -359,7 +362,7 @@ def write_report(out: Path, metrics: dict, models: list[str]) -> None:
              f"quality {metrics['quality']}; PNGs with the AgX view transform, EXRs scene-linear in "
              f"{metrics['working_space']}. Reference bands at "
              + ", ".join(f"{w:g} nm" for w in metrics["bands"]["wavelengths_nm"])
-             + f", anisotropy g = {metrics['reference_anisotropy']:g}.", "", "![contact sheet](contact_sheet.png)", "",
+             + f", anisotropy g = {metrics['reference_anisotropy']:g} for the reference and the bakes alike.", "", "![contact sheet](contact_sheet.png)", "",
              "| model | ΔE2000 mean | ΔE2000 p95 | render time (s) | samples |", "|---|---|---|---|---|"]
     for m in models:
         d = metrics["models"][m]
