@@ -10,6 +10,10 @@ Models (identical scene, lights, camera, samples and seed):
    outer boundary) with per-band coefficients;
 5. ``default`` — what a user gets by hand: Random Walk (Skin), Blender's default radius, same colour.
 
+All five share an index-matched skin surface without a specular layer, so the comparison isolates
+subsurface transport (a refractive boundary would leave the volume reference to chance light hits; see
+:func:`addon.render_scene.layered_reference`).
+
 Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view transform),
 ``diff_<model>.png`` (false-colour ΔE2000 against the reference, 0–10), ``contact_sheet.png``,
 ``profile.png``, ``metrics.json`` and ``report.md``. Image I/O, compositing and text with OpenImageIO,
@@ -262,13 +266,14 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     params = params.replace(anisotropy=g_ref)
     settings = ColourSettings(working_space=working_space)
     lam = settings.wavelengths()
-    spectral = skin_stack(params, lam)
+    # index-matched surface for every model, like the path-traced reference (render_scene.layered_reference)
+    spectral = skin_stack(params, lam, outside_eta=params.eta)
     r_lam = total_reflectance(spectral, BEST_MODEL)
     rgb_total = weights_for(lam, settings) @ r_lam
     roughness = 0.4
     bakes, targets = {}, {}
     if "multipole" in models:
-        res = bake(params, "skin", max_lobes=1, settings=settings)
+        res = bake(spectral, "stack", max_lobes=1, settings=settings)
         bakes["multipole"], targets["multipole"] = res.to_json(), res.target
     if "dipole" in models:
         eq = homogeneous_equivalent(spectral)
@@ -295,12 +300,16 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         n_samples = samples
         objs = [bpy.data.objects[object_name]] if scene_file else S.skin_objects()
         mmpu = S.MM_PER_UNIT if scene_file is None else 1000.0 * sc.unit_settings.scale_length
+        mat = None
         if model == "brdf":
-            S.assign(S.diffuse_material("BRDF", rgb_total, roughness), objs)
+            mat = S.diffuse_material("BRDF", rgb_total, roughness)
         elif model == "default":
-            S.assign(S.default_skin_material("Default skin", rgb_total, roughness), objs)
+            mat = S.default_skin_material("Default skin", rgb_total, roughness)
         elif model in ("multipole", "dipole"):
-            S.assign(S.baked_material(LABELS[model], bakes[model], roughness, mmpu), objs)
+            mat = S.baked_material(LABELS[model], bakes[model], roughness, mmpu)
+        if mat is not None:
+            S.without_specular(mat)  # the comparison isolates subsurface transport (see the module docstring)
+            S.assign(mat, objs)
         elif model == "reference":
             n_samples = max(samples, q["reference_samples"])
             sc.cycles.samples = n_samples

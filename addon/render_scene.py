@@ -14,7 +14,6 @@ import numpy as np
 #: The head is 2 units ≈ 200 mm across.
 MM_PER_UNIT = 100.0
 SKIN_OBJECTS = ("Head", "Ear", "Swatch")
-INNER_GROUP = "mls_inner"
 #: Volume (and total) bounce limit of the path-traced reference.
 VOLUME_BOUNCES = 512
 
@@ -113,6 +112,18 @@ def skin_objects():
     return [bpy.data.objects[n] for n in SKIN_OBJECTS]
 
 
+def without_specular(material) -> None:
+    """Switch off the dielectric specular layer of every Principled BSDF in the material (and its groups)."""
+    trees = [material.node_tree]
+    trees += [n.node_tree for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree]
+    for tree in trees:
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeBsdfPrincipled":
+                for sock in node.inputs:
+                    if sock.name == "Specular IOR Level":
+                        sock.default_value = 0.0
+
+
 def assign(material, objects=None) -> None:
     for obj in objects or skin_objects():
         obj.data.materials.clear()
@@ -153,9 +164,8 @@ def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: fl
     return mat
 
 
-def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, surface: str, roughness: float,
-                     mm_per_unit: float | None = None):
-    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) and a boundary surface."""
+def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: float | None = None):
+    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) behind an index-matched (transparent) surface."""
     from .cycles_harness import empty_material
 
     mat, out = empty_material(name)
@@ -175,41 +185,19 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, eta: float, su
     nt.links.new(absn.outputs[0], add.inputs[0])
     nt.links.new(sca.outputs[0], add.inputs[1])
     nt.links.new(add.outputs[0], out.inputs["Volume"])
-    if surface in ("fresnel", "shell"):
-        # Fresnel boundary without bending: reflect with the Fresnel weight of η (total internal reflection
-        # from inside included), pass the rest straight on. Refraction through a Glass BSDF would block
-        # next-event estimation from inside the volume (a caustic path) and leave the reference to chance hits.
-        fres = nt.nodes.new("ShaderNodeFresnel")
-        fres.inputs["IOR"].default_value = eta
-        glossy = nt.nodes.new("ShaderNodeBsdfAnisotropic")
-        glossy.inputs["Roughness"].default_value = roughness
-        clear = nt.nodes.new("ShaderNodeBsdfTransparent")
-        surf = nt.nodes.new("ShaderNodeMixShader")
-        nt.links.new(fres.outputs[0], surf.inputs["Fac"])
-        nt.links.new(clear.outputs[0], surf.inputs[1])
-        nt.links.new(glossy.outputs[0], surf.inputs[2])
-        if surface == "shell":
-            # one material for the whole shell (Cycles' volume stack pairs entry and exit by shader): the
-            # inner faces, weighted 1 in the INNER_GROUP vertex group by Solidify, are index-matched.
-            attr = nt.nodes.new("ShaderNodeAttribute")
-            attr.attribute_name = INNER_GROUP
-            inner = nt.nodes.new("ShaderNodeBsdfTransparent")
-            shell_mix = nt.nodes.new("ShaderNodeMixShader")
-            nt.links.new(attr.outputs["Fac"], shell_mix.inputs["Fac"])
-            nt.links.new(surf.outputs[0], shell_mix.inputs[1])
-            nt.links.new(inner.outputs[0], shell_mix.inputs[2])
-            surf = shell_mix
-    else:
-        surf = nt.nodes.new("ShaderNodeBsdfTransparent")
+    surf = nt.nodes.new("ShaderNodeBsdfTransparent")  # index-matched boundary (see layered_reference)
     nt.links.new(surf.outputs[0], out.inputs["Surface"])
     return mat
 
 
 def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g: float, roughness: float,
                       objects=None, mm_per_unit: float | None = None) -> None:
-    """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness (Fresnel outer
-    boundary of index η, total internal reflection included, rays not bent) over a dermis volume
-    (index-matched inner boundary), path traced in Cycles.
+    """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness over a dermis
+    volume, path traced in Cycles with 512 bounces. The surface is index-matched (transparent): a refractive
+    Glass boundary blocks next-event estimation from inside the volume, and a Fresnel-weighted transparent
+    boundary was measured wrong (2× the adding-doubling total on a flat slab), while the index-matched volume
+    reproduces adding-doubling at n = 1 to ~4 %. The comparison therefore isolates subsurface transport: every
+    model is baked for an index-matched surface and rendered without a specular layer (render_job).
 
     ``epi``/``derm``: {"sigma_a": rgb, "sigma_s": rgb} in 1/mm (per band).
     """
@@ -220,17 +208,12 @@ def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g:
     cy.transparent_max_bounces = 64
     scale = mm_per_unit or MM_PER_UNIT
     d_units = thickness_mm / scale
-    epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, eta, "shell", roughness,
-                               scale)
-    derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, eta, "transparent",
-                                roughness, scale)
+    epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, scale)
+    derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, scale)
     for obj in list(objects or skin_objects()):
         obj.data.materials.clear()
         obj.data.materials.append(epi_mat)
-        if INNER_GROUP not in obj.vertex_groups:
-            obj.vertex_groups.new(name=INNER_GROUP)
         shell = obj.modifiers.new("EpidermisShell", "SOLIDIFY")
-        shell.shell_vertex_group = INNER_GROUP
         shell.thickness = d_units
         shell.offset = -1.0
         shell.use_even_offset = True

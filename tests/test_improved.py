@@ -73,3 +73,13 @@ def test_accuracy_command_json():
     assert models == {"dipole", "multipole", "multipole-ad"}
     best = min(out["summary"], key=lambda s: s["max_total_error"])
     assert best["model"] == "multipole-ad"
+
+
+@pytest.mark.parametrize("albedo,exact", [(0.5, 0.1152), (0.9, 0.4149), (0.99, 0.7527)])
+def test_index_matched_half_space(albedo, exact):
+    """A half-space of index 1.4 under a medium of index 1.4 is index-matched: physics.md §1.5 n = 1.0 row."""
+    st = Stack((Layer.create([1 - albedo], sigma_s=[albedo], g=[0.0], thickness_mm=math.inf, eta=1.4),), 1.4, 1.4)
+    assert stack_totals(st)[0][0] == pytest.approx(exact, abs=6e-4)
+    air = Stack((Layer.create([1 - albedo], sigma_s=[albedo], g=[0.0], thickness_mm=math.inf, eta=1.4),), 1.0, 1.0)
+    n14 = {0.5: 0.0538, 0.9: 0.2579, 0.99: 0.6210}[albedo]  # physics.md §1.5, n = 1.4 row
+    assert stack_totals(air)[0][0] == pytest.approx(n14, abs=6e-4)
