@@ -140,6 +140,6 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
                       "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
     errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
                "total_error": float(fit.total_error[c])} for c in range(3)]
-    return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for[m], lobes,
+    return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
                       [float(x) for x in fit.cycles_total], [float(x) for x in totals], errors, warnings, model,
                       sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target)

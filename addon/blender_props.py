@@ -27,6 +27,12 @@ def active_material(context):
     return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
 
 
+def has_skin_material(context) -> bool:
+    """Poll of every skin operator: an active material carrying the Multilayer Skin settings."""
+    mat = active_material(context)
+    return mat is not None and hasattr(mat, "multilayer_skin")
+
+
 def skin_parameters(settings) -> SkinParameters:
     return SkinParameters(
         melanin=settings.melanin, melanin_blend=settings.melanin_blend, hemoglobin=settings.hemoglobin,

@@ -43,8 +43,11 @@ class Semantics:
 
     version: tuple[int, int]
     name: str  # "legacy-4pi" (4.2–5.1) or "mfp-vdh" (5.2+)
-    enum_for: dict  # our method → the enum value to write
     notes: tuple[str, ...]
+
+    def enum_for(self, method: str) -> str:
+        """Enum value to write for our method (5.2+ keeps the names; its legacy mode is RANDOM_WALK_LEGACY)."""
+        return method
 
 
 def parse_version(text) -> tuple[int, int]:
@@ -68,11 +71,9 @@ def semantics(version) -> Semantics:
     if v < (5, 0):
         notes.append("before 5.0 every BSSRDF reached after a diffuse bounce becomes diffuse (indirect light is darker)")
     if v >= (5, 2):
-        return Semantics(v, "mfp-vdh", {"RANDOM_WALK": "RANDOM_WALK", "RANDOM_WALK_SKIN": "RANDOM_WALK_SKIN"},
-                         tuple(notes + ["5.2+: radius is the mean free path and Base Color uses the van de Hulst "
+        return Semantics(v, "mfp-vdh", tuple(notes + ["5.2+: radius is the mean free path and Base Color uses the van de Hulst "
                                         "inversion; values converted from the 4.x calibration"]))
-    return Semantics(v, "legacy-4pi", {"RANDOM_WALK": "RANDOM_WALK", "RANDOM_WALK_SKIN": "RANDOM_WALK_SKIN"},
-                     tuple(notes))
+    return Semantics(v, "legacy-4pi", tuple(notes))
 
 
 # ----------------------------------------------------------------------------- Cycles' albedo maps

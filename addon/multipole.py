@@ -160,12 +160,6 @@ def slab_profile_images(
     return R, T
 
 
-def dipole_total(albedo_reduced: np.ndarray, a_top: float) -> np.ndarray:
-    """Jensen 2001 closed-form total diffuse reflectance of a half-space (physics.md §1.4)."""
-    s = np.sqrt(3.0 * (1.0 - albedo_reduced))
-    return 0.5 * albedo_reduced * (1.0 + np.exp(-(4.0 / 3.0) * a_top * s)) * np.exp(-s)
-
-
 def slab_spectra_truncated(
     sigma_a: np.ndarray,
     sigma_s_reduced: np.ndarray,

@@ -317,7 +317,7 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             S.layered_reference(
                 {"sigma_a": e["sigma_a"], "sigma_s": np.array(e["sigma_s_reduced"]) / (1 - g_ref)},
                 {"sigma_a": d["sigma_a"], "sigma_s": np.array(d["sigma_s_reduced"]) / (1 - g_ref)},
-                params.epidermis_mm, params.eta, g_ref, roughness, objs, mmpu)
+                params.epidermis_mm, g_ref, objs, mmpu)
         exr, png = out / f"{model}.exr", out / f"{model}.png"
         with stdout_to_stderr():
             bpy.ops.render.render(write_still=False)

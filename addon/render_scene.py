@@ -190,8 +190,8 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: f
     return mat
 
 
-def layered_reference(epi: dict, derm: dict, thickness_mm: float, eta: float, g: float, roughness: float,
-                      objects=None, mm_per_unit: float | None = None) -> None:
+def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, objects=None,
+                      mm_per_unit: float | None = None) -> None:
     """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness over a dermis
     volume, path traced in Cycles with 512 bounces. The surface is index-matched (transparent): a refractive
     Glass boundary blocks next-event estimation from inside the volume, and a Fresnel-weighted transparent

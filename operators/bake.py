@@ -8,7 +8,7 @@ import math
 import bpy
 import numpy as np
 
-from ..addon.blender_props import active_material
+from ..addon.blender_props import active_material, has_skin_material
 from ..addon.errors import InputError
 
 
@@ -50,7 +50,7 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
     """Bake and write the node group. Everything is computed before any datablock changes; if writing
     fails the previous group is restored, so a failed bake leaves the material as it was."""
     from ..addon.bake import bake
-    from ..addon.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup, lookup_error
+    from ..addon.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
     from ..addon.spectral_profile import ColourSettings
     from ..nodes.skin_group import apply_to_material, find_group, scene_mm_per_unit
     from ..addon.blender_props import parameter_hash
@@ -62,7 +62,7 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
     kw = {"blender_version": target_version(s), "model": s.model, "settings": settings}
     res = bake(source, kind, method=None if s.method == "AUTO" else s.method, max_lobes=s.max_lobes,
                tolerance=s.tolerance, **kw)
-    lk_json, errors = None, []
+    lk_json = None
     if lookups and kind == "skin":
         lk_json = {}
         for i, key in enumerate(("melanin", "hemoglobin")):
@@ -72,6 +72,8 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
             lk_json[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
                             "radius_ratio": lk.radius_ratio.tolist()}
     mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
+    if material.node_tree is None:  # Blender 4.x materials can be node-less
+        material.use_nodes = True
     old = find_group(material)
     backup = old.copy() if old is not None else None
     old_name = old.name if old is not None else None
@@ -92,7 +94,7 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
         bpy.data.node_groups.remove(backup)
     record = res.to_json()
     record.update({"params": source.to_dict() if kind == "skin" else None, "lookups": bool(lk_json),
-                   "span": DEFAULT_SPAN, "mm_per_unit": mmpu, "lookup_errors": errors})
+                   "span": DEFAULT_SPAN, "mm_per_unit": mmpu})
     s.bake_json = json.dumps(record)
     s.bake_hash = parameter_hash(s)
     s.swatch = tuple(float(np.clip(x, 0, 1)) for x in res.target_R_total)
@@ -112,8 +114,7 @@ class MLS_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        mat = active_material(context)
-        return mat is not None and mat.node_tree is not None
+        return has_skin_material(context)
 
     def execute(self, context):
         mat = active_material(context)

@@ -7,7 +7,7 @@ import json
 
 import bpy
 
-from ..addon.blender_props import active_material
+from ..addon.blender_props import active_material, has_skin_material
 from bpy_extras.io_utils import ExportHelper
 
 
@@ -49,8 +49,7 @@ class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        mat = active_material(context)
-        return mat is not None and hasattr(mat, "multilayer_skin")
+        return has_skin_material(context)
 
     def execute(self, context):
         mat = active_material(context)

@@ -16,7 +16,7 @@ import tempfile
 
 import bpy
 
-from ..addon.blender_props import active_material
+from ..addon.blender_props import active_material, has_skin_material
 
 _PROGRESS = re.compile(r"\[(\d+)/(\d+)\] (.*)")
 
@@ -51,8 +51,7 @@ class MLS_OT_render_comparison(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        mat = active_material(context)
-        return mat is not None and hasattr(mat, "multilayer_skin")
+        return has_skin_material(context)
 
     def execute(self, context):
         mat = active_material(context)

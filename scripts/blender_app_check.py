@@ -16,6 +16,12 @@ OUT = sys.argv[sys.argv.index("--") + 1]
 result = {"version": bpy.app.version_string, "steps": []}
 
 
+def areas():
+    for window in bpy.context.window_manager.windows:
+        for area in window.screen.areas:
+            yield area
+
+
 def finish(code=0):
     with open(os.path.join(OUT, "result.json"), "w") as f:
         json.dump(result, f, indent=1)
@@ -48,13 +54,12 @@ def step2():
             result["steps"].append(["bake", sorted(bpy.ops.multilayer_skin.bake(lookups=False))])
         # show the result: the big area becomes the Properties editor on the Material tab (our panel),
         # the small one the Shader Editor with the baked group
-        for window in bpy.context.window_manager.windows:
-            for area in window.screen.areas:
-                if area.type == "VIEW_3D":
-                    area.type = "PROPERTIES"
-                elif area.type == "PROPERTIES":
-                    area.type = "NODE_EDITOR"
-                    area.spaces[0].tree_type = "ShaderNodeTree"
+        for area in list(areas()):
+            if area.type == "VIEW_3D":
+                area.type = "PROPERTIES"
+            elif area.type == "PROPERTIES":
+                area.type = "NODE_EDITOR"
+                area.spaces[0].tree_type = "ShaderNodeTree"
     except Exception:
         result["error"] = traceback.format_exc()
         finish()
@@ -65,13 +70,12 @@ def step2():
 
 def step2b():
     try:
-        for window in bpy.context.window_manager.windows:
-            for area in window.screen.areas:
-                if area.type == "PROPERTIES":
-                    area.spaces[0].context = "MATERIAL"
-                    # the material tab lists the built-in panels first; the editor's own search shows ours
-                    area.spaces[0].search_filter = "Epidermis"
-                    area.tag_redraw()
+        for area in areas():
+            if area.type == "PROPERTIES":
+                area.spaces[0].context = "MATERIAL"
+                # the material tab lists the built-in panels first; the editor's own search shows ours
+                area.spaces[0].search_filter = "Epidermis"
+                area.tag_redraw()
     except Exception:
         result["error"] = traceback.format_exc()
         finish()
@@ -86,13 +90,12 @@ def step1():
         obj = bpy.data.objects.get("Cube")
         bpy.context.view_layer.objects.active = obj
         obj.select_set(True)
-        for window in bpy.context.window_manager.windows:
-            for area in window.screen.areas:
-                if area.type == "PROPERTIES":
-                    area.spaces[0].context = "MATERIAL"
-                    # the material tab lists the built-in panels first; the editor's own search shows ours
-                    area.spaces[0].search_filter = "Epidermis"
-                    area.tag_redraw()
+        for area in areas():
+            if area.type == "PROPERTIES":
+                area.spaces[0].context = "MATERIAL"
+                # the material tab lists the built-in panels first; the editor's own search shows ours
+                area.spaces[0].search_filter = "Epidermis"
+                area.tag_redraw()
         with bpy.context.temp_override(object=obj, material=obj.active_material):
             bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
     except Exception:
