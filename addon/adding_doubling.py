@@ -49,7 +49,7 @@ def _iad():
 def _check(stack: Stack) -> float:
     n = stack.layers[0].eta
     if any(abs(layer.eta - n) > 1e-12 for layer in stack.layers):
-        raise InputError("adding-doubling needs one refractive index for all layers", where="--model multipole-ad")
+        raise InputError("adding-doubling needs one refractive index for all layers", where="--model")
     return n
 
 
@@ -95,3 +95,52 @@ def stack_totals(stack: Stack, quad_points: int = QUAD_POINTS) -> tuple[np.ndarr
             layers.append((float(layer.sigma_a[c]), mus, g, float(layer.thickness_mm)))
         R[c], T[c] = _totals(tuple(layers), n / float(stack.outside_eta), 1.0, 1.0, quad_points)
     return R, T
+
+
+@lru_cache(maxsize=8192)
+def _layer_totals(mua: float, mus: float, g: float, d: float, n: float, top: bool, quad: int):
+    """(R_down, T_down, R_up, T_up) of one layer inside the stack (see :func:`layer_totals`)."""
+    iad = _iad()
+    s = iad.Sample(a=0.5, b=1.0, g=0.0, d=1.0, n=n, n_above=1.0, n_below=1.0, quad_pts=quad)
+    s.update_quadrature()
+    layer = copy.copy(s)
+    mut = mua + mus
+    layer.a, layer.b, layer.g = mus / mut, mut * d if math.isfinite(d) else SEMI_INFINITE_TAU, g
+    r, t = iad.combine.simple_single_layer_matrices(layer)
+    R01, R10, T01, T10 = r, r, t, t
+    w = s.twonuw  # 2μw: Σ w = 1 over the hemisphere inside the layer
+    lo = 0
+    if top and n != 1.0:
+        R01, R10, T01, T10 = iad.add_slide_above(s, *iad.start.boundary_layer(s, top=True), R01, R10, T01, T10)
+        lo = int(np.min(np.where(s.nu > s.nu_c())))  # directions that can leave into the medium above
+    if top:  # collimated normal incidence from above, per unit entering flux
+        r_sp = ((n - 1.0) / (n + 1.0)) ** 2
+        r_down = (float(w[lo:] @ R01[lo:, -1]) - r_sp) / (1.0 - r_sp)
+        t_down = float(w @ T01[:, -1]) / (1.0 - r_sp)
+    else:  # diffuse (Lambertian) incidence from the layer above, index-matched
+        r_down, t_down = float(w @ R01 @ w), float(w @ T01 @ w)
+    r_up = float(w @ R10 @ w)
+    t_up = float(w[lo:] @ T10[lo:, :] @ w)
+    return r_down, t_down, r_up, t_up
+
+
+def layer_totals(stack: Stack, quad_points: int = QUAD_POINTS) -> np.ndarray:
+    """Exact totals of each layer on its own, (L, 4, C): R↓, T↓, R↑, T↑.
+
+    The top layer is lit by the collimated normal beam through the top face
+    (per unit entering flux, specular removed); deeper layers by diffuse light
+    from the layer above; ↑ is diffuse light from below. Internal faces are
+    index-matched (one index for all layers); the top face sees the medium
+    above; the bottom face of the last layer is taken as index-matched (the
+    layers below it are not part of the layer's own totals). T includes the
+    unscattered light.
+    """
+    n = _check(stack)
+    out = np.zeros((len(stack.layers), 4, stack.n_channels))
+    for i, layer in enumerate(stack.layers):
+        for c in range(stack.n_channels):
+            g = 0.0 if layer.g is None else float(layer.g[c])
+            mus = float(layer.sigma_s_reduced[c]) / (1.0 - g)
+            out[i, :, c] = _layer_totals(float(layer.sigma_a[c]), mus, g, float(layer.thickness_mm),
+                                         n / float(stack.outside_eta), i == 0, quad_points)
+    return out

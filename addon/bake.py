@@ -17,7 +17,7 @@ from .cycles_model import METHODS, calibration, semantics, to_version
 from .errors import InputError
 from .fit import FitResult, comparison_radii, fit_lobes, profile_cdf
 from .layers import Stack
-from .profile import BEST_MODEL, Profile, compute_profile
+from .profile import BEST_MODEL, Profile, compute_profile, usable_model
 from .skin import SkinParameters
 from .spectral_profile import ColourSettings, skin_profile, to_rgb_profile
 from .colour_pipeline import rgb_weights
@@ -65,9 +65,10 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
     """The RGB target profile on a fine radial grid, plus notes about model fallbacks."""
     notes = []
     settings = settings or ColourSettings()
-    if kind == "stack" and model == "multipole-ad" and len({layer.eta for layer in source.layers}) > 1:
-        notes.append("multipole-ad needs one refractive index for all layers; used the multipole")
-        model = "multipole"
+    if kind == "stack":
+        model, note = usable_model(source, model)
+        if note:
+            notes.append(note)
 
     def profile_at(r):
         if kind == "skin":

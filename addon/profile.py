@@ -17,13 +17,26 @@ import numpy as np
 from .errors import InputError
 from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_at_origin
 from .layers import Stack
+from .beam_stack import (BEAM_MODELS, beam_stack_spectra, beam_totals, energy_guard, single_scattering_profile,
+                         single_scattering_totals, smoothing_width)
 from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra, combine_layers
 
-MODELS = ("multipole", "dipole", "multipole-ad")
+MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad")
 #: The model the product (bake, render) uses by default: it measures best against the
-#: Monte Carlo reference (README "Model error"; totals ≤ 0.5 %).
-BEST_MODEL = "multipole-ad"
+#: Monte Carlo reference (README "Model error": totals ≤ 0.7 %, R(r) median 14 % vs 38 %).
+BEST_MODEL = "pbd-ad"
+#: Models whose totals come from adding-doubling (one refractive index for all layers), and
+#: what to use instead when a stack has several.
+EXACT_TOTAL_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd"}
+
+
+def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
+    """(model, note): an adding-doubling model falls back when the layers' indices differ."""
+    if model in EXACT_TOTAL_FALLBACK and len({layer.eta for layer in stack.layers}) > 1:
+        plain = EXACT_TOTAL_FALLBACK[model]
+        return plain, f"{model} needs one refractive index for all layers; used {plain}"
+    return model, None
 DEFAULT_TOLERANCE = 1e-4
 #: Number of radii of the default radial grid (r = 0 plus a geometric series).
 DEFAULT_RADII = 128
@@ -84,12 +97,14 @@ def stack_spectra(stack: Stack, k: np.ndarray, combine: str = "aware") -> StackS
 
 def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aware") -> np.ndarray:
     """Total diffuse reflectance per channel without any inverse transform (k = 0, or adding-doubling)."""
-    if model == "multipole-ad":
+    if model in EXACT_TOTAL_FALLBACK:
         from .adding_doubling import stack_totals
 
         return stack_totals(stack)[0]
     if model not in MODELS:
         raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
+    if model in BEAM_MODELS:
+        return beam_totals(stack, model)[0]
     return stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
 
 
@@ -111,7 +126,7 @@ def _length_scales(stack: Stack) -> tuple[float, float]:
     return z_min, l_max
 
 
-def plan_grid(stack: Stack, tolerance: float) -> LogGrid:
+def plan_grid(stack: Stack, tolerance: float, smoothing_mm: float | None = None) -> LogGrid:
     """Log k-grid for a tolerance.
 
     k_max: where the slowest exponential e^{−z k} (z the smallest source
@@ -125,6 +140,8 @@ def plan_grid(stack: Stack, tolerance: float) -> LogGrid:
     """
     z_min, l_max = _length_scales(stack)
     k_max = (math.log(1.0 / tolerance) + 21.0) / z_min
+    if smoothing_mm is not None:  # spectra × e^{−(εk)²/2}: the Gaussian decides where k ends
+        k_max = math.sqrt(2.0 * (math.log(1.0 / tolerance) + 21.0)) / smoothing_mm
     k_min = 1e-4 * tolerance * min(1.0 / l_max, 1.0 / z_min)
     dln = float(np.clip(0.04 * (tolerance / 1e-4) ** 0.25, 0.01, 0.1))
     n = int(2 ** math.ceil(math.log2(math.log(k_max / k_min) / dln + 1)))
@@ -132,8 +149,11 @@ def plan_grid(stack: Stack, tolerance: float) -> LogGrid:
 
 
 def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float) -> np.ndarray:
-    """r = 0 plus a geometric series from ℓ_min/20 to where the energy left outside is below tolerance."""
-    left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
+    """r = 0 plus a geometric series from z_min/20 to where the energy left outside is below tolerance.
+
+    """
+    with np.errstate(over="ignore", invalid="ignore"):  # the grid's far end holds FFTLog wrap-around
+        left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
     r_end = z_min
     for c in range(energy.shape[0]):
         idx = np.nonzero(left[c] > tolerance)[0]
@@ -170,9 +190,13 @@ def compute_profile(
     model
         ``"multipole"`` (any stack), ``"dipole"`` (one semi-infinite layer only), or
         ``"multipole-ad"``: multipole shapes rescaled to the exact adding-doubling totals
-        (:mod:`.adding_doubling`; handles g and Fresnel boundaries exactly; one index for all layers).
+        (:mod:`.adding_doubling`; handles g and Fresnel boundaries exactly; one index for all layers);
+        ``"pbd"``: photon beam diffusion solved through all layers at once plus single scattering
+        (:mod:`.beam_stack`); ``"pbd-ad"`` (default of the product): ``pbd`` with the exact
+        adding-doubling total, the difference placed in the near field.
     combine
-        ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed).
+        ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed); multipole models
+        only (the beam models solve the layers together and need no adding equations).
     tolerance
         Target relative error of the totals; R(r) is within ~100× that where
         R(r) > 1e-6 R(0).
@@ -191,10 +215,18 @@ def compute_profile(
             where="--model dipole",
         )
     r_req = None if r_mm is None else _check_r(r_mm)
-    grid = plan_grid(stack, tolerance)
-    zero = np.array([0.0])
-    totals = stack_spectra(stack, zero, combine)
-    spec = stack_spectra(stack, grid.k, combine)
+    beam = model in BEAM_MODELS
+    eps = smoothing_width(stack) if beam else None
+    grid = plan_grid(stack, tolerance, eps)
+    if beam:
+        both = beam_stack_spectra(stack, np.concatenate([[0.0], grid.k]), model)
+        blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
+        totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated)
+        spec = StackSpectra(*(x[:, 1:] * blur for x in (both.R_down, both.T_down, both.R_up, both.T_up)),
+                            both.T_collimated)
+    else:
+        totals = stack_spectra(stack, np.array([0.0]), combine)
+        spec = stack_spectra(stack, grid.k, combine)
     R_total = totals.R_down[:, 0]
     T_coll = totals.T_collimated
     T_total = totals.T_down[:, 0] + T_coll
@@ -202,6 +234,14 @@ def compute_profile(
     T_grid = inverse_hankel(spec.T_down, grid)
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
+    if beam:  # exact single scattering of the top layer, in r
+        ss = single_scattering_profile(stack, grid.r)
+        R_grid = R_grid + ss
+        R0 = R0 + ss[:, 0]  # R_ss diverges at r = 0; the first grid radius is below the smoothing width
+        ss_total = single_scattering_totals(stack)
+        R_total = R_total + ss_total
+        f = energy_guard(R_total, T_total)
+        R_grid, R0, R_total = R_grid * f[:, None], R0 * f, R_total * f
     if model == "multipole-ad":
         from .adding_doubling import stack_totals
 
@@ -214,7 +254,11 @@ def compute_profile(
         T_total = T_coll + t_diff * s_t
     if r_req is None:
         z_min, _ = _length_scales(stack)
+        if beam:  # sources reach the surface: resolve the near field down to the smoothing width
+            z_min = min(z_min, 20.0 * eps)
         energy = cumulative_energy(R_grid, grid, R0) + cumulative_energy(T_grid, grid, T0)
+        if beam:  # add the single scattering inside the first grid radius (R_ss ∝ 1/r there)
+            energy = energy + (ss_total * f - cumulative_energy(ss, grid, ss[:, 0])[:, -1] * f)[:, None]
         r_req = default_radii(energy, grid, R_total + T_total - T_coll, tolerance, z_min)
     if model == "dipole":
         layer = stack.layers[0]
@@ -231,7 +275,7 @@ def compute_profile(
         T = resample(T_grid, T0, grid, r_req)
     warnings = []
     for i, layer in enumerate(stack.layers):
-        if not layer.is_semi_infinite:
+        if not layer.is_semi_infinite and not beam:
             thin = layer.thickness_mm * layer.sigma_t_reduced < 1.25
             if thin.any():
                 labels = [stack.channels[c] for c in np.nonzero(thin)[0]]

@@ -28,7 +28,7 @@ from .colour_pipeline import (
     working_space_name,
 )
 from .layers import Stack
-from .profile import BEST_MODEL, DEFAULT_TOLERANCE, Profile, compute_profile, total_reflectance
+from .profile import BEST_MODEL, DEFAULT_TOLERANCE, Profile, compute_profile, total_reflectance, usable_model
 from .skin import SkinParameters, skin_stack
 
 #: Default spectral step (nm): the cheapest step with ΔE2000 < 0.5 against 1 nm over all
@@ -66,8 +66,7 @@ def skin_total_rgb(params: SkinParameters, settings: ColourSettings | None = Non
 def stack_total_rgb(stack: Stack, settings: ColourSettings | None = None, combine: str = "aware",
                     model: str = BEST_MODEL) -> np.ndarray:
     """RGB total reflectance of a stack: spectral stacks through the pipeline, RGB stacks as they are."""
-    if model == "multipole-ad" and len({layer.eta for layer in stack.layers}) > 1:
-        model = "multipole"  # adding-doubling needs one index; say so where it matters (bake warnings)
+    model, _ = usable_model(stack, model)  # adding-doubling needs one index; bake reports the fallback
     r_total = total_reflectance(stack, model, combine)
     if stack.wavelengths_nm is not None:
         settings = settings or ColourSettings()

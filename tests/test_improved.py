@@ -1,4 +1,4 @@
-"""The multipole-ad model (exact adding-doubling totals) against published exact values and the Monte Carlo."""
+"""The adding-doubling models (exact totals) against published exact values and the Monte Carlo."""
 
 import math
 
@@ -68,11 +68,11 @@ def test_accuracy_command_json():
                           "fitzpatrick_vi", "--json"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout)
-    assert len(out["rows"]) == 2 * 3 * 4  # g × wavelengths × models
+    assert len(out["rows"]) == 2 * 3 * 6  # g × wavelengths × (model, combine) pairs
     models = {s["model"] for s in out["summary"]}
-    assert models == {"dipole", "multipole", "multipole-ad"}
+    assert models == {"dipole", "multipole", "multipole-ad", "pbd", "pbd-ad"}
     best = min(out["summary"], key=lambda s: s["max_total_error"])
-    assert best["model"] == "multipole-ad"
+    assert best["model"] in ("multipole-ad", "pbd-ad")  # both carry the exact adding-doubling total
 
 
 @pytest.mark.parametrize("albedo,exact", [(0.5, 0.1152), (0.9, 0.4149), (0.99, 0.7527)])

@@ -1,0 +1,378 @@
+"""Photon beam diffusion (PBD) for layers, in frequency space, plus single scattering.
+
+The multipole puts all light that enters a layer into one point source one
+transport mean free path deep. Photon beam diffusion (Habel, Christensen &
+Jarosz 2013; pbrt-v3 ``BeamDiffusionMS``) spreads the sources along the
+refracted beam, uses Grosjean's diffusion coefficient
+``D_G = (2σa + σs′)/(3σt′²)`` and takes the exitance as ``C_φ φ + C_E j``
+with the boundary from the Fresnel moments, ``A = (1 + 3C₂)/(1 − 2C₁)``.
+
+Forward scattering (g > 0) is treated with the δ-Eddington split rather than
+the similarity relation alone: a fraction f = g² of the phase function is a
+forward δ, so the beam decays with ``σt* = σa + (1 − g²)σs``, sources have
+strength ``α* = (1 − g²)σs/σt*`` and the residual anisotropy
+``g* = g/(1 + g)`` displaces each source ``3 D g* ≈ g*/σt′`` deeper (the P1
+image of an anisotropic source). With g = 0 this is plain PBD. Each source
+is weighted ``α*·α′`` (pbrt-v3 weights ``ρ′²``).
+
+Habel's near-source factor ``κ = 1 − e^{−2σt′(d_r + z_r)}`` (it keeps the
+diffusion term from re-counting single scattering) multiplies the real
+source's kernel by ``e^{−2σt′ d_r}``, which is a point-source kernel with
+attenuation ``σtr + 2σt′``; that form is used here for both images, so κ has
+a closed form in k too.
+
+Here the beam runs through a finite slab with both boundaries (the image
+series of the multipole summed in closed form, as in :mod:`.multipole`), and
+the depth integrals are analytic:
+``∫₀^L σ e^{−σc} e^{−(a+c)q} dc = σ e^{−aq}(1 − e^{−(σ+q)L})/(σ + q)`` and
+``∫₀^L σ e^{−σc} e^{−(b−c)q} dc = σ (e^{−(b−L)q − σL} − e^{−bq})/(q − σ)``.
+The beam that leaves the slab before it scatters, ``e^{−σt* d}``, is passed
+on as the collimated part of T. Unlike the multipole, every source lies
+inside the slab, so thin layers need no special case.
+
+Single scattering (exact, pbrt-v3 ``BeamDiffusionSS`` with the real σs and
+g) is added for the top layer in r-space by :func:`single_scattering`.
+
+References
+----------
+- Habel, Christensen & Jarosz (2013), "Photon Beam Diffusion: A Hybrid Monte
+  Carlo Method for Subsurface Scattering", EGSR.
+- Pharr, Jakob & Humphreys, pbrt-v3 ``bssrdf.cpp`` (BeamDiffusionMS/SS).
+- Joseph, Wiscombe & Weinman (1976), "The delta-Eddington approximation for
+  radiative flux transfer", J. Atmos. Sci. 33.
+- physics.md §1.6 (variants), §2.1 (image positions).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from .fresnel import fresnel_unpolarised
+
+_SMALL = 1e-9
+#: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
+Q_FLOOR = 1e-7
+
+
+@lru_cache(maxsize=256)
+def fresnel_moments(eta: float) -> tuple[float, float]:
+    """(C₁, C₂) = ∫₀¹ F_r(μ) μⁱ dμ for light inside a medium of relative index η (n_in/n_out)."""
+    if abs(eta - 1.0) < 1e-12:
+        return 0.0, 0.0
+    x, w = np.polynomial.legendre.leggauss(200)
+    mu_c = float(np.sqrt(max(0.0, 1.0 - 1.0 / eta**2))) if eta > 1 else 0.0
+    c1 = c2 = 0.0
+    for lo, hi in ((0.0, mu_c), (mu_c, 1.0)):  # F_r has a kink at the critical angle
+        if hi <= lo:
+            continue
+        mu = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
+        f = fresnel_unpolarised(mu, eta) * 0.5 * (hi - lo) * w
+        c1 += float(np.sum(f * mu))
+        c2 += float(np.sum(f * mu * mu))
+    return c1, c2
+
+
+def boundary_terms(eta: float) -> tuple[float, float, float]:
+    """(A, C_φ, C_E) of a face with relative index η: A = (1+3C₂)/(1−2C₁), C_φ = (1−2C₁)/4, C_E = (1−3C₂)/2."""
+    c1, c2 = fresnel_moments(float(eta))
+    return (1 + 3 * c2) / (1 - 2 * c1), 0.25 * (1 - 2 * c1), 0.5 * (1 - 3 * c2)
+
+
+def _near(a, s, length, q):
+    """∫₀^L s e^{−sc} e^{−(a + c) q} dc for a ≥ 0; L = inf allowed."""
+    if np.all(np.isinf(length)):
+        return s * np.exp(-a * q) / (s + q)
+    return s * np.exp(-a * q) * -np.expm1(-(s + q) * length) / (s + q)
+
+
+def _far(b, s, length, q):
+    """∫₀^L s e^{−sc} e^{−(b − c) q} dc for b ≥ L, stable through q = s."""
+    x = (q - s) * length
+    small = np.abs(x) < _SMALL
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        big = (np.exp(-(b - length) * q - s * length) - np.exp(-b * q)) / np.where(small, 1.0, q - s)
+    return s * np.where(small, length * np.exp(-b * q) * (1 + 0.5 * x), big)
+
+
+def beam_coefficients(sigma_a: np.ndarray, sigma_s_reduced: np.ndarray, g: np.ndarray | None) -> dict:
+    """Per-channel constants of the beam model (C,): σt′, D_G, σtr, beam σ, source weight, source shift (mm)."""
+    sa = np.asarray(sigma_a, dtype=float)
+    ssr = np.asarray(sigma_s_reduced, dtype=float)
+    st = sa + ssr
+    alb = ssr / st
+    diff = (2 * sa + ssr) / (3 * st**2)
+    gg = np.zeros_like(st) if g is None else np.clip(np.asarray(g, dtype=float), 0.0, None)
+    ss = ssr / (1 - gg)
+    s_star = ss * (1 - gg * gg)
+    beam = sa + s_star
+    return {
+        "sigma_t_reduced": st,
+        "diffusion": diff,
+        "sigma_tr": np.sqrt(sa / diff),
+        "beam": beam,
+        "weight": s_star / beam * alb,
+        "shift": gg / (1 + gg) / st,
+    }
+
+
+def slab_spectra_beam(
+    sigma_a: np.ndarray,
+    sigma_s_reduced: np.ndarray,
+    g: np.ndarray | None,
+    thickness_mm: float,
+    eta_top: float,
+    eta_bottom: float,
+    k: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Beam-diffusion R̂(k), T̂(k) (C, N) of one slab by the image series, lit at normal incidence.
+
+    The closed-form image sum of :mod:`.multipole` with the beam's depth
+    integral; an independent evaluation of what :func:`layered_spectra_beam`
+    solves for one layer (used as its check). The unscattered beam passes the
+    bottom face without Fresnel loss here.
+
+    Parameters
+    ----------
+    sigma_a, sigma_s_reduced
+        1/mm per channel (C,). ``g``: Henyey–Greenstein anisotropy (C,) or None (g = 0).
+    thickness_mm
+        d in mm; ``inf`` for a half-space (then T = 0).
+    eta_top, eta_bottom
+        Relative index (layer/neighbour) of the lit face and of the opposite face.
+    k
+        Spatial frequencies, rad/mm (N,).
+
+    Returns
+    -------
+    R, T : exitances C_φ φ + C_E j at the lit and the opposite face; value at k = 0 is the total.
+    t_collimated : (C,) the part of the beam that leaves the slab before it scatters.
+    """
+    c = beam_coefficients(sigma_a, sigma_s_reduced, g)
+    return _slab_beam(c, thickness_mm, eta_top, eta_bottom, k)
+
+
+def _slab_beam(c: dict, thickness_mm: float, eta_top: float, eta_bottom: float, k: np.ndarray):
+    """:func:`slab_spectra_beam` for one beam direction (coefficients from :func:`beam_coefficients`)."""
+    k = np.asarray(k, dtype=float)
+    col = lambda x: np.asarray(x, dtype=float)[:, None]  # noqa: E731
+    q = np.sqrt(col(c["sigma_tr"]) ** 2 + k[None, :] ** 2)
+    A0, cp0, ce0 = boundary_terms(eta_top)
+    A1, cp1, ce1 = boundary_terms(eta_bottom)
+    D, s, w, st = col(c["diffusion"]), col(c["beam"]), col(c["weight"]), col(c["sigma_t_reduced"])
+    zb0, zb1 = 2 * A0 * D, 2 * A1 * D
+    if np.isinf(thickness_mm):
+        sh, length = col(c["shift"]), np.full_like(s, np.inf)
+        n_a, n_b = _near(sh, s, length, q), _near(2 * zb0 + sh, s, length, q)
+        flux_top, phi_top = 0.5 * (n_a + n_b), (n_a - n_b) / (2 * D * q)
+        T = np.zeros_like(q)
+        t_coll = np.zeros(q.shape[0])
+    else:
+        d = float(thickness_mm)
+        sh = np.minimum(col(c["shift"]), d)
+        length = d - sh  # sources at c + shift, c ∈ [0, d − shift]
+        two_p = 2.0 * (d + zb0 + zb1)
+        geo = -np.expm1(-two_p * q)
+        # top face: real sources at c + 2Pn, images at −c − 2z_b0 + 2Pn (physics.md §2.1)
+        n_a, n_b = _near(sh, s, length, q), _near(2 * zb0 + sh, s, length, q)
+        f_a, f_b = _far(two_p - sh, s, length, q), _far(two_p - 2 * zb0 - sh, s, length, q)
+        flux_top = 0.5 * (n_a - f_a + n_b - f_b) / geo
+        phi_top = (n_a + f_a - n_b - f_b) / (geo * 2 * D * q)
+        # bottom face: the same images seen from z = d
+        m_a, m_b = _far(d - sh, s, length, q), _far(d + 2 * zb1 - sh, s, length, q)
+        g_a, g_b = _near(two_p - d + sh, s, length, q), _near(d + 2 * zb0 + sh, s, length, q)
+        flux_bot = 0.5 * (m_a - g_a + m_b - g_b) / geo
+        phi_bot = (m_a + g_a - m_b - g_b) / (geo * 2 * D * q)
+        T = w * (cp1 * phi_bot + ce1 * flux_bot)
+        t_coll = np.exp(-(s * length)[:, 0])
+    # Habel's κ: the kernel times e^{−2σt′(d_r + z_r)} is a kernel with σtr + 2σt′ (top face, first images)
+    q2 = np.sqrt((col(c["sigma_tr"]) + 2 * st) ** 2 + k[None, :] ** 2)
+    sk = s + 2 * st
+    fac = np.exp(-2 * st * sh) * s / sk
+    k_a, k_b = fac * _near(sh, sk, length, q2), fac * _near(2 * zb0 + sh, sk, length, q2)
+    kappa = cp0 * (k_a - k_b) / (2 * D * q2) + ce0 * 0.5 * (k_a + k_b)
+    R = w * (cp0 * phi_top + ce0 * flux_top - kappa)
+    return R, T, t_coll
+
+
+def _source_segments(stack, k_col: np.ndarray) -> tuple[list[list[tuple]], np.ndarray]:
+    """Beam sources per layer: (offset from the layer top mm, beam σ, length mm, weight), each (C,1),
+    and the beam left below the last layer (C,1) — the collimated transmission.
+
+    The beam scatters at depth c and its source sits at c + shift (δ-Eddington);
+    sources pushed past a layer's bottom face are carried into the next layer,
+    so a homogeneous medium cut into layers gives the same field.
+    """
+    layers = stack.layers
+    segs: list[list[tuple]] = [[] for _ in layers]
+    left = np.ones_like(k_col)
+    for i, layer in enumerate(layers):
+        c = beam_coefficients(layer.sigma_a, layer.sigma_s_reduced, layer.g)
+        s, sh, w = (np.asarray(c[key], dtype=float)[:, None] for key in ("beam", "shift", "weight"))
+        d = float(layer.thickness_mm)
+        if math.isinf(d):
+            segs[i].append((sh, s, np.full_like(sh, np.inf), left * w))
+            break
+        own = np.maximum(d - sh, 0.0)
+        segs[i].append((np.minimum(sh, d), s, own, left * w))
+        if i + 1 < len(layers):  # scatterings in the last `shift` of the layer land below it
+            nxt = float(layers[i + 1].thickness_mm)
+            carry = np.minimum(np.minimum(sh, d), nxt)
+            segs[i + 1].append((sh - np.minimum(sh, d), s, carry, left * w * np.exp(-s * own)))
+        left = left * np.exp(-s * (d if i + 1 < len(layers) else own))
+    return segs, left
+
+
+def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Beam diffusion through the whole stack at once: R̂(k), T̂(k) (C, N) and collimated T (C,).
+
+    Adding independent layer responses restarts the light as a new beam at
+    every interface, which measurably steepens the tail (a homogeneous
+    half-space cut in two comes out 35–50 % low beyond 6ℓ). Here the
+    diffusion equation is solved per k in all layers together, with the
+    interface conditions of Kienle et al. (1998) — fluence/n² and flux
+    D ∂φ/∂z continuous — and φ = 0 at the extrapolated outer boundaries
+    (2AD beyond the faces, the images of :func:`slab_spectra_beam`). In
+    each layer the field is ``a e^{−q(z−z_top)} + b e^{−q(z_bot−z)} + P(z)``
+    (z_top/z_bot include the extrapolation distance of outer faces), so the
+    2L × 2L system stays well conditioned; P is the beam's particular
+    solution ``∫ρ(c) e^{−q|z−c|}/(2Dq) dc``, in closed form at the faces.
+    """
+    k = np.asarray(k, dtype=float)
+    L = len(stack.layers)
+    C, N = stack.n_channels, k.size
+    M = np.zeros((C, N, 2 * L, 2 * L))
+    rhs = np.zeros((C, N, 2 * L))
+    segs, segs_left = _source_segments(stack, np.ones((C, 1)))
+    n_top, n_bot = stack.boundary_etas(0)[0], stack.boundary_etas(L - 1)[1]
+    last_inf = stack.layers[-1].is_semi_infinite
+    fields = []
+    for i, layer in enumerate(stack.layers):
+        c = beam_coefficients(layer.sigma_a, layer.sigma_s_reduced, layer.g)
+        q = np.sqrt(np.asarray(c["sigma_tr"])[:, None] ** 2 + k[None, :] ** 2)
+        # σa = 0 and k = 0: the fluence diverges but the exitance does not; q ≥ 1e-7 σt′ changes it by ~1e-7
+        q = np.maximum(q, Q_FLOOR * np.asarray(c["sigma_t_reduced"])[:, None])
+        D = np.asarray(c["diffusion"])[:, None]
+        d = float(layer.thickness_mm)
+        ext_top = 2 * boundary_terms(n_top)[0] * D if i == 0 else 0.0 * D
+        ext_bot = 2 * boundary_terms(n_bot)[0] * D if (i == L - 1 and not last_inf) else 0.0 * D
+        # P and the decay factors at the physical faces; P′ = +qP at the top, −qP at the bottom
+        p_top = sum(w / (2 * D * q) * _near(off, s, ln, q) for off, s, ln, w in segs[i])
+        p_bot = 0.0 * q if math.isinf(d) else sum(w / (2 * D * q) * _far(d - off, s, ln, q) for off, s, ln, w in segs[i])
+        span = np.inf if math.isinf(d) else d + ext_top + ext_bot
+        e = np.zeros_like(q) if math.isinf(d) else np.exp(-q * span)
+        fields.append(dict(q=q, D=D, d=d, et=ext_top, eb=ext_bot, e=e, pt=p_top, pb=p_bot))
+
+    def value(f, z_from_top: str):
+        """(coefficient of a, coefficient of b, P, and the same for φ′) at the top or bottom physical face."""
+        q, e = f["q"], f["e"]
+        if z_from_top == "top":
+            ea = np.exp(-q * f["et"])
+            eb = np.zeros_like(q) if math.isinf(f["d"]) else np.exp(-q * (f["d"] + f["eb"]))
+            return ea, eb, f["pt"], -q * ea, q * eb, q * f["pt"]
+        ea = np.exp(-q * (f["d"] + f["et"]))
+        eb = np.exp(-q * f["eb"])
+        return ea, eb, f["pb"], -q * ea, q * eb, -q * f["pb"]
+
+    # top: φ(−z_b) = 0, i.e. a + b e + P(0) e^{−q z_b} = 0
+    f = fields[0]
+    M[..., 0, 0], M[..., 0, 1] = 1.0, f["e"]
+    rhs[..., 0] = -f["pt"] * np.exp(-f["q"] * f["et"])
+    row = 1
+    for i in range(L - 1):
+        fa, fb = fields[i], fields[i + 1]
+        na, nb = stack.layers[i].eta ** 2, stack.layers[i + 1].eta ** 2
+        aa, ab, pa, daa, dab, dpa = value(fa, "bottom")
+        ba, bb, pb, dba, dbb, dpb = value(fb, "top")
+        ja, jb = 2 * i, 2 * i + 2
+        M[..., row, ja], M[..., row, ja + 1], M[..., row, jb], M[..., row, jb + 1] = aa / na, ab / na, -ba / nb, -bb / nb
+        rhs[..., row] = pb / nb - pa / na
+        Da, Db = fa["D"], fb["D"]
+        M[..., row + 1, ja], M[..., row + 1, ja + 1] = Da * daa, Da * dab
+        M[..., row + 1, jb], M[..., row + 1, jb + 1] = -Db * dba, -Db * dbb
+        rhs[..., row + 1] = Db * dpb - Da * dpa
+        row += 2
+    f, j = fields[-1], 2 * (L - 1)
+    if last_inf:
+        M[..., row, j + 1] = 1.0
+    else:  # φ(Z + z_b) = 0
+        M[..., row, j], M[..., row, j + 1] = f["e"], 1.0
+        rhs[..., row] = -f["pb"] * np.exp(-f["q"] * f["eb"])
+    x = np.linalg.solve(M, rhs[..., None])[..., 0]
+
+    _, cp0, ce0 = boundary_terms(n_top)
+    ca, cb, p, da, db, dp = value(fields[0], "top")
+    phi0 = ca * x[..., 0] + cb * x[..., 1] + p
+    dphi0 = da * x[..., 0] + db * x[..., 1] + dp
+    D0 = fields[0]["D"]
+    R = cp0 * phi0 + ce0 * D0 * dphi0
+    # Habel's κ near the entry point (top layer's own sources, as in :func:`slab_spectra_beam`)
+    top = beam_coefficients(stack.layers[0].sigma_a, stack.layers[0].sigma_s_reduced, stack.layers[0].g)
+    st = np.asarray(top["sigma_t_reduced"])[:, None]
+    q2 = np.sqrt((np.asarray(top["sigma_tr"])[:, None] + 2 * st) ** 2 + k[None, :] ** 2)
+    zb0 = fields[0]["et"]
+    depth = 0.0
+    for i, layer in enumerate(stack.layers):  # every source, seen with the top layer's constants
+        for off, s, ln, w in segs[i]:
+            z = depth + off
+            sk = s + 2 * st
+            fac = w * np.exp(-2 * st * z) * s / sk
+            k_a, k_b = fac * _near(z, sk, ln, q2), fac * _near(2 * zb0 + z, sk, ln, q2)
+            R = R - (cp0 * (k_a - k_b) / (2 * D0 * q2) + ce0 * 0.5 * (k_a + k_b))
+        depth += float(layer.thickness_mm)
+    if last_inf:
+        return R, np.zeros_like(R), np.zeros(C)
+    # the unscattered beam leaves through the bottom face (normal incidence Fresnel)
+    left = segs_left[:, 0] * (1.0 - ((n_bot - 1.0) / (n_bot + 1.0)) ** 2)
+    _, cp1, ce1 = boundary_terms(n_bot)
+    ca, cb, p, da, db, dp = value(fields[-1], "bottom")
+    phi1 = ca * x[..., j] + cb * x[..., j + 1] + p
+    dphi1 = da * x[..., j] + db * x[..., j + 1] + dp
+    T = cp1 * phi1 - ce1 * fields[-1]["D"] * dphi1
+    return R, T, left
+
+
+def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
+                      r_mm: np.ndarray, n: int = 128) -> np.ndarray:
+    """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux.
+
+    The beam enters at normal incidence, scatters once at depth t ≤ d
+    (Henyey–Greenstein phase function, real σs and g) and leaves through the
+    top face at distance r (Fresnel transmission out, relative index η).
+    Depths are sampled as in pbrt-v3 ``BeamDiffusionSS``:
+    t = t_c − ln(1 − u)/σt, t_c = r√(η² − 1) being the depth above which the
+    way out is totally internally reflected.
+    """
+    r = np.asarray(r_mm, dtype=float)[:, None]
+    st = sigma_a + sigma_s
+    if st <= 0 or sigma_s <= 0:
+        return np.zeros(r.shape[0])
+    t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
+    u = (np.arange(n) + 0.5) / n
+    t = t_c - np.log1p(-u) / st
+    dist = np.sqrt(r * r + t * t)
+    cos_o = np.divide(t, dist, out=np.ones_like(t), where=dist > 0)
+    # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
+    denom = 1 + g * g + 2 * g * cos_o
+    phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
+    trans = 1.0 - fresnel_unpolarised(cos_o, eta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = sigma_s / st * np.exp(-st * (dist + t_c)) / dist**2 * phase * trans * cos_o
+    f = np.where((t <= thickness_mm) & (dist > 0), f, 0.0)
+    return f.mean(axis=1)
+
+
+@lru_cache(maxsize=4096)
+def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float) -> float:
+    """∫ R_ss(r) 2πr dr by Gauss–Legendre in ln r over 1e-6…60 mean free paths (dimensionless)."""
+    st = sigma_a + sigma_s
+    if st <= 0 or sigma_s <= 0:
+        return 0.0
+    x, wq = np.polynomial.legendre.leggauss(160)
+    lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
+    ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
+    r = np.exp(ln_r)
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, n=256)
+    return float(np.sum(f * 2 * np.pi * r * r * wq) * 0.5 * (hi - lo))

@@ -1,0 +1,152 @@
+"""The beam-diffusion models (pbd, pbd-ad): closed forms, second methods and the Monte Carlo."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from multilayer_skin.addon import beam_diffusion as bd
+from multilayer_skin.addon.fresnel import diffuse_fresnel_reflectance_exact
+from multilayer_skin.addon.layers import Layer, Stack
+from multilayer_skin.addon.montecarlo import simulate_stack
+from multilayer_skin.addon.presets import load_library
+from multilayer_skin.addon.profile import compute_profile, total_reflectance
+from multilayer_skin.addon.skin import skin_stack
+
+K = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 25)])
+
+
+def _pbrt_fresnel_moment1(eta):
+    """pbrt-v3 FresnelMoment1 polynomial fit (eta ≥ 1), an independent published fit."""
+    e2, e3, e4, e5 = eta**2, eta**3, eta**4, eta**5
+    return -4.61686 + 11.1136 * eta - 10.4646 * e2 + 5.11455 * e3 - 1.27198 * e4 + 0.12746 * e5
+
+
+def _pbrt_fresnel_moment2(eta):
+    r = 1 / eta
+    return (-547.033 + 45.3087 * r**3 - 218.725 * r**2 + 458.843 * r + 404.557 * eta - 189.519 * eta**2
+            + 54.9327 * eta**3 - 9.00603 * eta**4 + 0.63942 * eta**5)
+
+
+@pytest.mark.parametrize("eta", [1.2, 1.33, 1.4, 1.5])
+def test_fresnel_moments(eta):
+    c1, c2 = bd.fresnel_moments(eta)
+    assert 2 * c1 == pytest.approx(diffuse_fresnel_reflectance_exact(eta), abs=1e-6)  # F_dr = 2C₁ by definition
+    assert c1 == pytest.approx(_pbrt_fresnel_moment1(eta), abs=3e-3)
+    assert c2 == pytest.approx(_pbrt_fresnel_moment2(eta), abs=3e-3)
+    assert bd.fresnel_moments(1.0) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("a,s,length,q", [(0.0, 5.0, 0.3, 2.0), (0.1, 5.0, 0.3, 5.0), (0.2, 3.0, 1.0, 40.0)])
+def test_depth_integrals_against_quadrature(a, s, length, q):
+    near = integrate.quad(lambda c: s * math.exp(-s * c) * math.exp(-(a + c) * q), 0, length)[0]
+    b = length + a
+    far = integrate.quad(lambda c: s * math.exp(-s * c) * math.exp(-(b - c) * q), 0, length)[0]
+    arr = lambda x: np.array([[x]])  # noqa: E731
+    assert float(bd._near(arr(a), arr(s), arr(length), arr(q))[0, 0]) == pytest.approx(near, rel=1e-12)
+    assert float(bd._far(arr(b), arr(s), arr(length), arr(q))[0, 0]) == pytest.approx(far, rel=1e-9)
+
+
+@pytest.mark.parametrize("g", [0.0, 0.8])
+@pytest.mark.parametrize("d", [0.05, 0.5, math.inf])
+def test_layered_solver_matches_image_series(g, d):
+    """Solving the boundary-value problem and summing the images are two routes to one slab."""
+    layer = Layer.create([0.53], sigma_s=[3.04 / (1 - g)], g=[g], thickness_mm=d, eta=1.4)
+    R, T, _ = bd.layered_spectra_beam(Stack((layer,), 1.0, 1.0), K)
+    R2, T2, _ = bd.slab_spectra_beam(layer.sigma_a, layer.sigma_s_reduced, layer.g, d, 1.4, 1.4, K)
+    assert np.allclose(R, R2, rtol=1e-9, atol=1e-15) and np.allclose(T, T2, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("g", [0.0, 0.8])
+def test_cutting_a_medium_into_layers_changes_nothing(g):
+    """A homogeneous half-space cut at 0.1 and 0.4 mm (thinner than the δ-Eddington source shift)."""
+    mk = lambda d: Layer.create([0.53], sigma_s=[3.04 / (1 - g)], g=[g], thickness_mm=d, eta=1.4)  # noqa: E731
+    whole = bd.layered_spectra_beam(Stack((mk(math.inf),), 1.0, 1.4), K)[0]
+    cut = bd.layered_spectra_beam(Stack((mk(0.1), mk(0.3), mk(math.inf)), 1.0, 1.4), K)[0]
+    assert np.allclose(cut, whole, rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.parametrize("albedo", [0.5, 0.9, 0.99])
+def test_single_scattering_total_closed_form(albedo):
+    """Index-matched isotropic half-space, normal incidence: R₁ = (α/2)(1 − ln 2)."""
+    total = bd.single_scattering_total(1 - albedo, albedo, 0.0, 1.0, math.inf)
+    assert total == pytest.approx(albedo / 2 * (1 - math.log(2)), rel=2e-3)
+
+
+def test_single_scattering_anisotropic_against_angular_integral():
+    """R₁ = 2πα ∫₀¹ p_HG(−μ) μ/(1 + μ) dμ for η = 1 (integrated over exit angle, not over r)."""
+    g, alb = 0.8, 0.9
+    p = lambda mu: (1 - g * g) / (4 * math.pi * (1 + g * g + 2 * g * mu) ** 1.5)  # noqa: E731
+    exact = 2 * math.pi * alb * integrate.quad(lambda mu: p(mu) * mu / (1 + mu), 0, 1)[0]
+    assert bd.single_scattering_total(1 - alb, alb, g, 1.0, math.inf) == pytest.approx(exact, rel=3e-3)
+
+
+def _mc_case(name, lam, photons, seed=9):
+    stack = skin_stack(load_library("/nonexistent").get(name).skin, [lam])
+    ell_d = float(stack.layers[-1].mean_free_path[0])
+    r = np.geomspace(2 * ell_d, 8 * ell_d, 6)
+    return stack, r, simulate_stack(stack, photons, r, seed=seed)
+
+
+def test_pbd_ad_radial_profile_against_monte_carlo():
+    """Fitzpatrick III at 550 nm, g = 0.8: the multipole shape is 40–45 % low beyond 2ℓ; pbd-ad is within 10 %."""
+    stack, r, mc = _mc_case("fitzpatrick_iii", 550.0, 300_000)
+    err = lambda m: np.abs(compute_profile(stack, r, model=m).R[0] / mc.R[0] - 1)  # noqa: E731
+    tol = 0.10 + 3 * mc.R_se[0] / mc.R[0]
+    assert np.all(err("pbd-ad") < tol)
+    assert np.all(err("multipole-ad") > 0.3)
+
+
+def test_pbd_ad_totals_and_default():
+    stack, _, mc = _mc_case("fitzpatrick_vi", 650.0, 60_000)
+    total = total_reflectance(stack, "pbd-ad")[0]
+    assert abs(total / mc.R_total[0] - 1) < 0.01 + 3 * mc.R_total_se[0] / mc.R_total[0]
+    prof = compute_profile(stack, model="pbd-ad")
+    assert prof.R_total[0] == pytest.approx(total, rel=1e-12)
+    # the profile carries the total: ∫R 2πr dr over the default radii
+    r = prof.r_mm
+    assert np.trapz(prof.R[0] * 2 * np.pi * r, r) == pytest.approx(total, rel=0.03)
+
+
+HARD = {
+    "albedo_one": ([0.0], [2.0], math.inf, 1.4),
+    "albedo_zero": ([2.0], [0.0], 0.5, 1.4),
+    "eta_one": ([0.05], [2.0], 1.0, 1.0),
+    "very_thin": ([0.1], [4.0], 1e-6, 1.4),
+    "thick": ([0.05], [3.0], 500.0, 1.4),
+    "tiny_absorption": ([1e-9], [1.0], 3.0, 1.4),
+    "dark": ([50.0], [6.0], 0.25, 1.4),
+}
+
+
+@pytest.mark.parametrize("model", ["pbd", "pbd-ad"])
+@pytest.mark.parametrize("case", sorted(HARD))
+def test_hard_cases(model, case):
+    sa, ssr, d, eta = HARD[case]
+    ell = 1 / (sa[0] + ssr[0])
+    stack = Stack((Layer.create(sa, ssr, d, eta),), 1.0, 1.0)
+    prof = compute_profile(stack, [0.0, ell, 10 * ell, 1e4 * ell], model=model)
+    for arr in (prof.R, prof.T, prof.R_total, prof.T_total):
+        assert np.all(np.isfinite(arr)) and np.all(arr >= 0)
+    assert prof.R_total[0] + prof.T_total[0] <= 1 + 1e-9
+
+
+def test_non_absorbing_half_space_returns_everything():
+    stack = Stack((Layer.create([0.0], [2.0], math.inf, 1.4),), 1.0, 1.4)
+    assert total_reflectance(stack, "pbd")[0] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_random_stacks_are_finite():
+    rng = np.random.default_rng(7)
+    for trial in range(60):
+        layers = []
+        n = int(rng.integers(1, 4))
+        for i in range(n):
+            d = math.inf if i == n - 1 and rng.random() < 0.5 else float(10 ** rng.uniform(-4, 1))
+            layers.append(Layer.create(10 ** rng.uniform(-6, 2, 2), 10 ** rng.uniform(-2, 2, 2), d,
+                                       float(rng.uniform(1.0, 1.6))))
+        stack = Stack(tuple(layers), 1.0, float(rng.uniform(1.0, 1.6)))
+        prof = compute_profile(stack, model="pbd")
+        assert np.all(np.isfinite(prof.R)) and np.all(prof.R >= 0) and np.all(prof.T >= 0), trial
+        assert np.all(prof.R_total + prof.T_total <= 1 + 1e-9), trial
