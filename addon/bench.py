@@ -133,10 +133,15 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     conv_mc = compute_profile(stack, r_mc, tolerance=1e-10)
     rows: list[dict] = []
 
-    def add(method: str, setting: str, ms: float, R: np.ndarray | None, R_total: np.ndarray, r_vals=None, **extra):
-        err_c = _rel(R_total, conv.R_total)
+    def add(method: str, setting: str, ms: float, R: np.ndarray | None, R_total: np.ndarray, r_vals=None,
+            converged=None, **extra):
+        ref = converged or conv
+        err_c = _rel(R_total, ref.R_total)
         if R is not None:
-            err_c = max(err_c, float(np.max(np.abs(R[keep] / conv.R[keep] - 1))))
+            ok = keep
+            if converged:  # r = 0 is R(ε) for the beam models; compare where r > 0
+                ok = (ref.R > 1e-4 * ref.R[:, 1:2]) & (ref.r_mm > 0)[None, :]
+            err_c = max(err_c, float(np.max(np.abs(R[ok] / ref.R[ok] - 1))))
         row = {"method": method, "setting": setting, "time_ms": ms, "error_vs_converged": err_c,
                "error_vs_mc": _rel(R_total, mc.R_total)}
         if r_vals is not None:
@@ -161,9 +166,23 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         _totals.cache_clear()
         return compute_profile(stack, r, model="multipole-ad")
 
+    # models other than the multipole: error vs converged = against the same model at tol 1e-10
     ms, p = _median_ms(improved, reps)
     add("multipole-ad", "multipole shape, adding-doubling totals", ms, p.R, p.R_total,
-        compute_profile(stack, r_mc, model="multipole-ad").R)
+        compute_profile(stack, r_mc, model="multipole-ad").R,
+        converged=compute_profile(stack, r, model="multipole-ad", tolerance=1e-10))
+    from .beam_diffusion import single_scattering_total
+
+    for model, label in (("pbd", "beam diffusion through the layers + single scattering"),
+                         ("pbd-ad", "pbd + adding-doubling total (default)")):
+        def beam(model=model):
+            _totals.cache_clear()
+            single_scattering_total.cache_clear()
+            return compute_profile(stack, r, model=model)
+
+        ms, p = _median_ms(beam, reps)
+        add(model, label, ms, p.R, p.R_total, compute_profile(stack, r_mc, model=model).R,
+            converged=compute_profile(stack, r, model=model, tolerance=1e-10))
     ms, p = _median_ms(lambda: compute_profile(stack, r, combine="symmetric"), reps)
     add("multipole", "symmetric stacking (D&J 2005)", ms, p.R, p.R_total,
         compute_profile(stack, r_mc, combine="symmetric").R)

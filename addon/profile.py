@@ -237,7 +237,9 @@ def compute_profile(
     if beam:  # exact single scattering of the top layer, in r
         ss = single_scattering_profile(stack, grid.r)
         R_grid = R_grid + ss
-        R0 = R0 + ss[:, 0]  # R_ss diverges at r = 0; the first grid radius is below the smoothing width
+        # beam sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
+        R0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in R_grid])
+        T0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in T_grid])
         ss_total = single_scattering_totals(stack)
         R_total = R_total + ss_total
         f = energy_guard(R_total, T_total)
