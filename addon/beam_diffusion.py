@@ -21,14 +21,17 @@ source's kernel by ``e^{−2σt′ d_r}``, which is a point-source kernel with
 attenuation ``σtr + 2σt′``; that form is used here for both images, so κ has
 a closed form in k too.
 
-Here the beam runs through a finite slab with both boundaries (the image
-series of the multipole summed in closed form, as in :mod:`.multipole`), and
-the depth integrals are analytic:
+The whole stack is solved at once (:func:`layered_spectra_beam`: the
+diffusion equation per k in every layer, fluence and flux continuous at
+interfaces, φ = 0 at the extrapolated outer boundaries); one slab can also
+be evaluated by the closed-form image series of :mod:`.multipole`
+(:func:`slab_spectra_beam`, the second method the tests compare with).
+The depth integrals of the beam are analytic:
 ``∫₀^L σ e^{−σc} e^{−(a+c)q} dc = σ e^{−aq}(1 − e^{−(σ+q)L})/(σ + q)`` and
 ``∫₀^L σ e^{−σc} e^{−(b−c)q} dc = σ (e^{−(b−L)q − σL} − e^{−bq})/(q − σ)``.
-The beam that leaves the slab before it scatters, ``e^{−σt* d}``, is passed
-on as the collimated part of T. Unlike the multipole, every source lies
-inside the slab, so thin layers need no special case.
+The beam that leaves the stack before it scatters is the collimated part of
+T. Unlike the multipole, every source lies inside the medium, so thin
+layers need no special case.
 
 Single scattering (exact, pbrt-v3 ``BeamDiffusionSS`` with the real σs and
 g) is added for the top layer in r-space by :func:`single_scattering`.
@@ -40,6 +43,8 @@ References
 - Pharr, Jakob & Humphreys, pbrt-v3 ``bssrdf.cpp`` (BeamDiffusionMS/SS).
 - Joseph, Wiscombe & Weinman (1976), "The delta-Eddington approximation for
   radiative flux transfer", J. Atmos. Sci. 33.
+- Kienle et al. (1998), "Noninvasive determination of the optical properties of
+  two-layered turbid media", Appl. Opt. 37 (interface conditions).
 - physics.md §1.6 (variants), §2.1 (image positions).
 """
 

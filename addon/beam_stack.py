@@ -8,9 +8,9 @@ single scattering of the top layer (added in r-space).
 (:mod:`.adding_doubling`, exact for g and the Fresnel boundaries). The energy
 that diffusion gets wrong is low-order scattering close to the entry point
 (its far field is right to a few per cent against the Monte Carlo), so the
-difference ΔR goes into a near-field Gaussian ``ΔR e^{−r²/ℓ²}/(πℓ²)`` (ℓ = 1/σt′
-of the top layer) instead of scaling the whole profile; T of a finite stack
-is scaled.
+difference ΔR goes into a near-field Gaussian ``ΔR e^{−r²/w²}/(πw²)``
+(w = ℓ/2, ℓ = 1/σt′ of the top layer) instead of scaling the whole profile;
+T of a finite stack is scaled.
 
 Measured against the Monte Carlo over every skin preset (README "Model error").
 """
@@ -24,6 +24,10 @@ from .layers import Stack
 from .stacking import StackSpectra
 
 BEAM_MODELS = ("pbd", "pbd-ad")
+#: Width of the near-field Gaussian that carries pbd-ad's energy correction, in units of the top layer's ℓ.
+#: Measured against the Monte Carlo (all skin presets): ℓ/2 keeps R(r ≥ ℓ) at the pbd value (median 14.5 %);
+#: a width of ℓ raises that to 16 %; neither changes R(r ≥ 2ℓ_dermis).
+NEAR_FIELD_ELL = 0.5
 #: Width of the Gaussian that regularises the profile at r → 0, in units of the smallest ℓ.
 SMOOTHING_ELL = 1.0 / 20.0
 
@@ -81,7 +85,7 @@ def beam_stack_spectra(stack: Stack, k: np.ndarray, model: str = "pbd-ad") -> St
         r_ad, t_ad = stack_totals(stack)
         ell = stack.layers[0].mean_free_path
         delta = r_ad - R[:, 0] - single_scattering_totals(stack)
-        R = R + delta[:, None] * np.exp(-0.25 * (ell[:, None] * k[None, :]) ** 2)
+        R = R + delta[:, None] * np.exp(-0.25 * (NEAR_FIELD_ELL * ell[:, None] * k[None, :]) ** 2)
         if not stack.layers[-1].is_semi_infinite:
             coll = np.minimum(coll, t_ad)
             want = t_ad - coll

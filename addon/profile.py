@@ -44,7 +44,12 @@ DEFAULT_RADII = 128
 
 @dataclass
 class Profile:
-    """Result of :func:`compute_profile`. Profiles are per unit flux entering the top face."""
+    """Result of :func:`compute_profile`. Profiles are per unit flux entering the top face.
+
+    For the beam models (``pbd``, ``pbd-ad``) R and T diverge like 1/r at r = 0
+    (sources reach the surface); the value listed at r = 0 is the one at the
+    smoothing width ε = ℓ_min/20 (:func:`.beam_stack.smoothing_width`).
+    """
 
     channels: list[str]
     r_mm: np.ndarray  # (Nr,) mm
