@@ -350,10 +350,13 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     t = t_c − ln(1 − u)/σt, t_c = r√(η² − 1) being the depth above which the
     way out is totally internally reflected.
     """
-    r = np.asarray(r_mm, dtype=float)[:, None]
+    r_all = np.asarray(r_mm, dtype=float)
     st = sigma_a + sigma_s
+    out = np.zeros(r_all.size)
     if st <= 0 or sigma_s <= 0:
-        return np.zeros(r.shape[0])
+        return out
+    near = r_all * st < 60.0  # beyond, every path is longer than 60 mean free paths (< e^{−60})
+    r = r_all[near][:, None]
     t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
     u = (np.arange(n) + 0.5) / n
     t = t_c - np.log1p(-u) / st
@@ -366,7 +369,8 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     with np.errstate(divide="ignore", invalid="ignore"):
         f = sigma_s / st * np.exp(-st * (dist + t_c)) / dist**2 * phase * trans * cos_o
     f = np.where((t <= thickness_mm) & (dist > 0), f, 0.0)
-    return f.mean(axis=1)
+    out[near] = f.mean(axis=1)
+    return out
 
 
 @lru_cache(maxsize=4096)

@@ -24,7 +24,7 @@ from .stacking import COMBINE_MODES, StackSpectra, combine_layers
 
 MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad")
 #: The model the product (bake, render) uses by default: it measures best against the
-#: Monte Carlo reference (README "Model error": totals ≤ 0.7 %, R(r) median 14 % vs 38 %).
+#: Monte Carlo reference (README "Model error": totals ≤ 0.7 %, R(r) median 13 % vs 38 % for multipole-ad).
 BEST_MODEL = "pbd-ad"
 #: Models whose totals come from adding-doubling (one refractive index for all layers), and
 #: what to use instead when a stack has several.

@@ -9,7 +9,7 @@ B=.venv/bin/multilayer-skin
 mkdir -p docs
 $B spectral-error > docs/spectral_error.md
 $B bench --plot docs/bench_pareto.png --json > docs/bench.json
-$B accuracy --photons 200000 --json > docs/accuracy.json
+$B accuracy --photons 600000 --json > docs/accuracy.json
 .venv/bin/python scripts/closed_loop.py > docs/closed_loop.md
 for p in fitzpatrick_iii fitzpatrick_vi; do
   tmp=$(mktemp -d)
