@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .beam_stack import (BEAM_MODELS, beam_stack_spectra, beam_totals, energy_guard, single_scattering_profile,
+                         single_scattering_totals, smoothing_width)
 from .errors import InputError
 from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_at_origin
 from .layers import Stack
-from .beam_stack import (BEAM_MODELS, beam_stack_spectra, beam_totals, energy_guard, single_scattering_profile,
-                         single_scattering_totals, smoothing_width)
 from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra, combine_layers
 
@@ -30,6 +30,10 @@ BEST_MODEL = "pbd-ad"
 #: what to use instead when a stack has several.
 EXACT_TOTAL_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd"}
 
+DEFAULT_TOLERANCE = 1e-4
+#: Number of radii of the default radial grid (r = 0 plus a geometric series).
+DEFAULT_RADII = 128
+
 
 def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
     """(model, note): an adding-doubling model falls back when the layers' indices differ."""
@@ -37,9 +41,6 @@ def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
         plain = EXACT_TOTAL_FALLBACK[model]
         return plain, f"{model} needs one refractive index for all layers; used {plain}"
     return model, None
-DEFAULT_TOLERANCE = 1e-4
-#: Number of radii of the default radial grid (r = 0 plus a geometric series).
-DEFAULT_RADII = 128
 
 
 @dataclass
@@ -154,9 +155,7 @@ def plan_grid(stack: Stack, tolerance: float, smoothing_mm: float | None = None)
 
 
 def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float) -> np.ndarray:
-    """r = 0 plus a geometric series from z_min/20 to where the energy left outside is below tolerance.
-
-    """
+    """r = 0 plus a geometric series from z_min/20 to where the energy left outside is below tolerance."""
     with np.errstate(over="ignore", invalid="ignore"):  # the grid's far end holds FFTLog wrap-around
         left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
     r_end = z_min
