@@ -13,6 +13,7 @@ from multilayer_skin.addon.montecarlo import simulate_stack
 from multilayer_skin.addon.presets import load_library
 from multilayer_skin.addon.profile import compute_profile, total_reflectance
 from multilayer_skin.addon.skin import skin_stack
+from test_profile import HARD  # the same hard cases the multipole is held to
 
 K = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 25)])
 
@@ -107,17 +108,6 @@ def test_pbd_ad_totals_and_default():
     # the profile carries the total: ∫R 2πr dr over the default radii
     r = prof.r_mm
     assert np.trapz(prof.R[0] * 2 * np.pi * r, r) == pytest.approx(total, rel=0.03)
-
-
-HARD = {
-    "albedo_one": ([0.0], [2.0], math.inf, 1.4),
-    "albedo_zero": ([2.0], [0.0], 0.5, 1.4),
-    "eta_one": ([0.05], [2.0], 1.0, 1.0),
-    "very_thin": ([0.1], [4.0], 1e-6, 1.4),
-    "thick": ([0.05], [3.0], 500.0, 1.4),
-    "tiny_absorption": ([1e-9], [1.0], 3.0, 1.4),
-    "dark": ([50.0], [6.0], 0.25, 1.4),
-}
 
 
 @pytest.mark.parametrize("model", ["pbd", "pbd-ad"])
