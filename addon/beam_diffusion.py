@@ -160,10 +160,10 @@ def slab_spectra_beam(
 
 
 def _slab_beam(c: dict, thickness_mm: float, eta_top: float, eta_bottom: float, k: np.ndarray):
-    """:func:`slab_spectra_beam` for one beam direction (coefficients from :func:`beam_coefficients`)."""
+    """One slab by the image series (see :func:`slab_spectra_beam`); coefficients from :func:`beam_coefficients`."""
     k = np.asarray(k, dtype=float)
     col = lambda x: np.asarray(x, dtype=float)[:, None]  # noqa: E731
-    q = np.sqrt(col(c["sigma_tr"]) ** 2 + k[None, :] ** 2)
+    q = np.maximum(np.sqrt(col(c["sigma_tr"]) ** 2 + k[None, :] ** 2), Q_FLOOR * col(c["sigma_t_reduced"]))
     A0, cp0, ce0 = boundary_terms(eta_top)
     A1, cp1, ce1 = boundary_terms(eta_bottom)
     D, s, w, st = col(c["diffusion"]), col(c["beam"]), col(c["weight"]), col(c["sigma_t_reduced"])
