@@ -102,6 +102,18 @@ def _far(b, s, length, q):
     return s * np.where(small, length * np.exp(-b * q) * (1 + 0.5 * x), big)
 
 
+def _kappa(z, s, length, w, st, q2, D, zb0, cp, ce):
+    """Habel's κ part of the top-face exitance for one run of sources (depth z, beam σ s, length, weight w).
+
+    The kernel times e^{−2σt′(d_r + z_r)} is a kernel with σtr + 2σt′ (``q2``);
+    its depth integral carries the extra e^{−2σt′ c}, i.e. a beam of σ s + 2σt′.
+    """
+    sk = s + 2 * st
+    fac = w * np.exp(-2 * st * z) * s / sk
+    k_a, k_b = fac * _near(z, sk, length, q2), fac * _near(2 * zb0 + z, sk, length, q2)
+    return cp * (k_a - k_b) / (2 * D * q2) + ce * 0.5 * (k_a + k_b)
+
+
 def beam_coefficients(sigma_a: np.ndarray, sigma_s_reduced: np.ndarray, g: np.ndarray | None) -> dict:
     """Per-channel constants of the beam model (C,): σt′, D_G, σtr, beam σ, source weight, source shift (mm)."""
     sa = np.asarray(sigma_a, dtype=float)
@@ -194,11 +206,7 @@ def _slab_beam(c: dict, thickness_mm: float, eta_top: float, eta_bottom: float, 
         t_coll = np.exp(-(s * length)[:, 0])
     # Habel's κ: the kernel times e^{−2σt′(d_r + z_r)} is a kernel with σtr + 2σt′ (top face, first images)
     q2 = np.sqrt((col(c["sigma_tr"]) + 2 * st) ** 2 + k[None, :] ** 2)
-    sk = s + 2 * st
-    fac = np.exp(-2 * st * sh) * s / sk
-    k_a, k_b = fac * _near(sh, sk, length, q2), fac * _near(2 * zb0 + sh, sk, length, q2)
-    kappa = cp0 * (k_a - k_b) / (2 * D * q2) + ce0 * 0.5 * (k_a + k_b)
-    R = w * (cp0 * phi_top + ce0 * flux_top - kappa)
+    R = w * (cp0 * phi_top + ce0 * flux_top - _kappa(sh, s, length, 1.0, st, q2, D, zb0, cp0, ce0))
     return R, T, t_coll
 
 
@@ -321,11 +329,7 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     depth = 0.0
     for i, layer in enumerate(stack.layers):  # every source, seen with the top layer's constants
         for off, s, ln, w in segs[i]:
-            z = depth + off
-            sk = s + 2 * st
-            fac = w * np.exp(-2 * st * z) * s / sk
-            k_a, k_b = fac * _near(z, sk, ln, q2), fac * _near(2 * zb0 + z, sk, ln, q2)
-            R = R - (cp0 * (k_a - k_b) / (2 * D0 * q2) + ce0 * 0.5 * (k_a + k_b))
+            R = R - _kappa(depth + off, s, ln, w, st, q2, D0, zb0, cp0, ce0)
         depth += float(layer.thickness_mm)
     if last_inf:
         return R, np.zeros_like(R), np.zeros(C)

@@ -12,6 +12,21 @@ import bpy
 from .blender_props import active_material
 
 
+def _section(layout, settings, title: str, icon: str, props) -> tuple:
+    """A labelled box with one aligned column of properties; returns (box, column)."""
+    box = layout.box()
+    box.label(text=title, icon=icon)
+    col = box.column(align=True)
+    for name in props:
+        col.prop(settings, name)
+    return box, col
+
+
+def _prop_unless(col, settings, name: str, disabled: bool) -> None:
+    """A property on its own row, greyed out while ``disabled``."""
+    sub = col.row()
+    sub.enabled = not disabled
+    sub.prop(settings, name)
 
 
 def draw_skin(layout, context) -> None:
@@ -25,39 +40,13 @@ def draw_skin(layout, context) -> None:
     row.operator("multilayer_skin.preset_add", text="", icon="ADD")
     op = row.operator("multilayer_skin.preset_remove", text="", icon="REMOVE")
     op.name = s.preset
-    box = layout.box()
-    box.label(text="Epidermis", icon="OUTLINER_OB_SURFACE")
-    col = box.column(align=True)
-    col.prop(s, "melanin")
-    col.prop(s, "melanin_blend")
-    col.prop(s, "epidermis_mm")
-    box = layout.box()
-    box.label(text="Dermis", icon="MOD_THICKNESS")
-    col = box.column(align=True)
-    col.prop(s, "hemoglobin")
-    col.prop(s, "oxygenation")
-    col.prop(s, "dermis_semi_infinite")
-    sub = col.row()
-    sub.enabled = not s.dermis_semi_infinite
-    sub.prop(s, "dermis_mm")
-    box = layout.box()
-    box.label(text="Surface", icon="MATERIAL")
-    col = box.column(align=True)
-    col.prop(s, "eta")
-    col.prop(s, "anisotropy")
-    col.prop(s, "roughness")
-    box = layout.box()
-    box.label(text="Bake", icon="NODETREE")
-    col = box.column(align=True)
-    col.prop(s, "model")
-    col.prop(s, "method")
-    col.prop(s, "target_version")
-    col.prop(s, "max_lobes")
-    col.prop(s, "tolerance")
-    col.prop(s, "use_scene_units")
-    sub = col.row()
-    sub.enabled = not s.use_scene_units
-    sub.prop(s, "mm_per_unit")
+    _section(layout, s, "Epidermis", "OUTLINER_OB_SURFACE", ("melanin", "melanin_blend", "epidermis_mm"))
+    _, col = _section(layout, s, "Dermis", "MOD_THICKNESS", ("hemoglobin", "oxygenation", "dermis_semi_infinite"))
+    _prop_unless(col, s, "dermis_mm", s.dermis_semi_infinite)
+    _section(layout, s, "Surface", "MATERIAL", ("eta", "anisotropy", "roughness"))
+    box, col = _section(layout, s, "Bake", "NODETREE",
+                        ("model", "method", "target_version", "max_lobes", "tolerance", "use_scene_units"))
+    _prop_unless(col, s, "mm_per_unit", s.use_scene_units)
     col.prop(s, "live_update")
     row = box.row(align=True)
     row.scale_y = 1.3

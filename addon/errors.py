@@ -13,3 +13,15 @@ class InputError(ValueError):
     def __init__(self, message: str, *, where: str | None = None) -> None:
         self.where = where
         super().__init__(f"{where}: {message}" if where else message)
+
+
+def check_table(data, allowed, where: str, required=()) -> None:
+    """A parsed TOML/JSON table: a dict with only ``allowed`` keys and every ``required`` one."""
+    if not isinstance(data, dict):
+        raise InputError("must be a table", where=where)
+    unknown = set(data) - set(allowed)
+    if unknown:
+        raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}", where=where)
+    for key in required:
+        if key not in data:
+            raise InputError(f"missing '{key}'", where=where)

@@ -30,7 +30,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, check_table
 from .layers import Stack
 from .skin import PARAMETER_RANGES, SkinParameters
 from .stackfile import stack_from_dict
@@ -84,14 +84,7 @@ def user_dir() -> Path:
 
 def preset_from_dict(data: dict, where: str, origin: str = "builtin", path: Path | None = None) -> Preset:
     """Validate parsed preset data; errors name ``where`` (the file) and the key."""
-    if not isinstance(data, dict):
-        raise InputError("must be a table", where=where)
-    unknown = set(data) - PRESET_KEYS
-    if unknown:
-        raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(PRESET_KEYS)}", where=where)
-    for key in ("name", "kind", "description"):
-        if key not in data:
-            raise InputError(f"missing '{key}'", where=where)
+    check_table(data, PRESET_KEYS, where, required=("name", "kind", "description"))
     for key in ("name", "kind", "label", "description", "source"):
         if key in data and not isinstance(data[key], str):
             raise InputError(f"'{key}' must be a string, got {data[key]!r}", where=where)

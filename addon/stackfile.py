@@ -21,7 +21,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from .errors import InputError, check_table
 from .layers import Layer, Stack
 
 TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description"}
@@ -36,11 +36,7 @@ def _number(value: Any, key: str, where: str) -> float:
 
 def stack_from_dict(data: dict, where: str = "stack") -> Stack:
     """Build a :class:`Stack` from parsed TOML/JSON data, naming ``where`` in errors."""
-    if not isinstance(data, dict):
-        raise InputError("must be a table", where=where)
-    unknown = set(data) - TOP_KEYS
-    if unknown:
-        raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(TOP_KEYS)}", where=where)
+    check_table(data, TOP_KEYS, where)
     layers_raw = data.get("layers")
     if not isinstance(layers_raw, list) or not layers_raw:
         raise InputError("needs at least one [[layers]] table", where=where)
@@ -63,14 +59,7 @@ def stack_from_dict(data: dict, where: str = "stack") -> Stack:
     for i, raw in enumerate(layers_raw):
         name = raw.get("name", f"layer{i + 1}") if isinstance(raw, dict) else f"layer{i + 1}"
         lw = f"{where}: layer {i + 1} ('{name}')"
-        if not isinstance(raw, dict):
-            raise InputError("must be a table", where=lw)
-        unknown = set(raw) - LAYER_KEYS
-        if unknown:
-            raise InputError(f"unknown key(s) {sorted(unknown)}; allowed: {sorted(LAYER_KEYS)}", where=lw)
-        for key in ("thickness_mm", "eta", "sigma_a"):
-            if key not in raw:
-                raise InputError(f"missing '{key}'", where=lw)
+        check_table(raw, LAYER_KEYS, lw, required=("thickness_mm", "eta", "sigma_a"))
         thickness = raw["thickness_mm"]
         if isinstance(thickness, str) and thickness.strip().lower() == "inf":
             thickness = math.inf

@@ -85,7 +85,7 @@ class MLS_OT_preset_add(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
-        from ..addon.presets import Preset, save_preset
+        from ..addon.presets import Preset, preset_from_dict, save_preset
         from .bake import user_preset_dir
 
         s = active_material(context).multilayer_skin
@@ -93,8 +93,6 @@ class MLS_OT_preset_add(bpy.types.Operator):
         try:
             preset = Preset(name, "skin", self.name, self.description, "saved from Blender", s.to_params(), None,
                             {"roughness": s.roughness}, "user")
-            from ..addon.presets import preset_from_dict
-
             preset_from_dict(preset.to_dict(), f"preset '{name}'", "user")  # validate name and values
             path = save_preset(preset, user_preset_dir())
         except (InputError, ValueError) as exc:
