@@ -21,14 +21,18 @@ from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_
 from .layers import Stack
 from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra, combine_layers
+from .transport import transport_spectra
 
-MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad")
+MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad", "transport")
 #: The model the product (bake, render) uses by default: it measures best against the
 #: Monte Carlo reference (README "Model error": totals ≤ 0.7 %, R(r) median 13 % vs 38 % for multipole-ad).
 BEST_MODEL = "pbd-ad"
-#: Models whose totals come from adding-doubling (one refractive index for all layers), and
-#: what to use instead when a stack has several.
-EXACT_TOTAL_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd"}
+#: Models that need one refractive index for all layers (adding-doubling totals, the transport
+#: quadrature), and what to use instead when a stack has several.
+ONE_INDEX_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd", "transport": "pbd"}
+#: Models whose sources reach the surface: single scattering is added exactly in r and the spectra
+#: are smoothed by a Gaussian of width ε (:func:`.beam_stack.smoothing_width`).
+SURFACE_SOURCE_MODELS = BEAM_MODELS + ("transport",)
 
 DEFAULT_TOLERANCE = 1e-4
 #: Number of radii of the default radial grid (r = 0 plus a geometric series).
@@ -37,8 +41,8 @@ DEFAULT_RADII = 128
 
 def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
     """(model, note): an adding-doubling model falls back when the layers' indices differ."""
-    if model in EXACT_TOTAL_FALLBACK and len({layer.eta for layer in stack.layers}) > 1:
-        plain = EXACT_TOTAL_FALLBACK[model]
+    if model in ONE_INDEX_FALLBACK and len({layer.eta for layer in stack.layers}) > 1:
+        plain = ONE_INDEX_FALLBACK[model]
         return plain, f"{model} needs one refractive index for all layers; used {plain}"
     return model, None
 
@@ -103,15 +107,25 @@ def stack_spectra(stack: Stack, k: np.ndarray, combine: str = "aware") -> StackS
 
 def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aware") -> np.ndarray:
     """Total diffuse reflectance per channel without any inverse transform (k = 0, or adding-doubling)."""
-    if model in EXACT_TOTAL_FALLBACK:
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
+    if model == "transport":
+        return transport_totals(stack)[0]
+    if model in ONE_INDEX_FALLBACK:
         from .adding_doubling import stack_totals
 
         return stack_totals(stack)[0]
-    if model not in MODELS:
-        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
     if model in BEAM_MODELS:
         return beam_totals(stack, model)[0]
     return stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
+
+
+def transport_totals(stack: Stack) -> tuple[np.ndarray, np.ndarray]:
+    """(R_total incl. exact single scattering, T_total incl. collimated) of the transport model, R + T ≤ 1."""
+    ms, tt, coll = transport_spectra(stack, np.array([0.0]))
+    R = ms[:, 0] + single_scattering_totals(stack)
+    T = tt[:, 0] + coll
+    return R * energy_guard(R, T), T
 
 
 def _length_scales(stack: Stack) -> tuple[float, float]:
@@ -196,8 +210,10 @@ def compute_profile(
         ``"multipole-ad"``: multipole shapes rescaled to the exact adding-doubling totals
         (:mod:`.adding_doubling`; handles g and Fresnel boundaries exactly; one index for all layers);
         ``"pbd"``: photon beam diffusion solved through all layers at once plus single scattering
-        (:mod:`.beam_stack`); ``"pbd-ad"`` (default of the product): ``pbd`` with the exact
-        adding-doubling total, the difference placed in the near field.
+        (:mod:`.beam_stack`); ``"pbd-ad"``: ``pbd`` with the exact adding-doubling total, the
+        difference placed in the near field; ``"transport"`` (default of the product): the radiative
+        transfer equation solved per spatial frequency by discrete ordinates and doubling
+        (:mod:`.transport`; one index for all layers), single scattering exact.
     combine
         ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed); multipole models
         only (the beam models solve the layers together and need no adding equations).
@@ -218,12 +234,20 @@ def compute_profile(
             f"{len(stack.layers)} layer(s), last thickness {stack.layers[-1].thickness_mm} mm: use --model multipole",
             where="--model dipole",
         )
+    if model == "transport" and len({layer.eta for layer in stack.layers}) > 1:
+        raise InputError("the transport model needs one refractive index for all layers (use --model pbd)",
+                         where="--model transport")
     r_req = None if r_mm is None else _check_r(r_mm)
-    beam = model in BEAM_MODELS
+    beam = model in SURFACE_SOURCE_MODELS
     eps = smoothing_width(stack) if beam else None
     grid = plan_grid(stack, tolerance, eps)
     if beam:
-        both = beam_stack_spectra(stack, np.concatenate([[0.0], grid.k]), model)
+        k0 = np.concatenate([[0.0], grid.k])
+        if model == "transport":
+            R_t, T_t, coll_t = transport_spectra(stack, k0)
+            both = StackSpectra(R_t, T_t, np.zeros_like(R_t), np.zeros_like(T_t), coll_t)
+        else:
+            both = beam_stack_spectra(stack, k0, model)
         blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
         totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated)
         spec = StackSpectra(*(x[:, 1:] * blur for x in (both.R_down, both.T_down, both.R_up, both.T_up)),

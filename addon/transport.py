@@ -1,0 +1,446 @@
+"""Radiative transport of a layer stack per spatial frequency: discrete ordinates and doubling.
+
+The diffusion models fail where a layer is only one or two mean free paths
+thick (the epidermis). This module solves the radiative transfer equation
+itself, with no diffusion step, in the spatial-frequency domain: a pencil beam
+at normal incidence, Fourier-transformed across the surface, gives for each
+transverse frequency k (along x, the problem being rotationally symmetric)
+
+    μ ∂L/∂z + (σt + i k sinθ cosφ) L = σs ∫ p(ω·ω′) L(ω′) dω′ + beam source,
+
+a one-dimensional slab problem with a complex extinction. Directions are a
+product quadrature: Gauss–Legendre in μ on each hemisphere (double Gauss) and
+the midpoint rule in φ (mirror symmetry φ → −φ keeps [0, π]). Each layer's
+reflection and transmission matrices are built by doubling from a thin layer
+whose single scattering is integrated exactly (van de Hulst 1980; Prahl's
+adding-doubling, here with the transverse phase e^{−ikx} in the extinction);
+layers are then added. The top face reflects with the Fresnel factor of each
+direction (total internal reflection included).
+
+Anisotropy uses δ-M scaling (Wiscombe 1977): the phase function's Legendre
+series is kept to order 2N_μ − 1, where the product quadrature integrates it
+exactly, and the forward peak g^{2N_μ} stays in the beam. The once-scattered
+light of the top layer is then replaced by its exact value with the real
+Henyey–Greenstein phase function (Nakajima & Tanaka 1988), evaluated in r by
+:func:`.beam_diffusion.single_scattering`. The spectra returned here are the
+multiply scattered part only.
+
+Units: mm, 1/mm. All layers must share one refractive index (no refraction
+between quadrature sets inside the stack); the outside media may differ.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .fresnel import fresnel_unpolarised
+from .layers import Layer, Stack
+
+#: Polar nodes per hemisphere and azimuth nodes on [0, π] of the default quadrature
+#: (README "Speed against error": 6 × 8 is within 0.5 % of 14 × 14 on the skin presets).
+N_MU = 6
+N_PHI = 8
+#: Spatial frequencies per decade at which the transport is solved (cubic spline in ln k between).
+PER_DECADE = 8
+#: Scattering optical thickness σs·Δ of the thin layer that doubling starts from.
+THIN = 1e-3
+#: Doubling of a semi-infinite layer stops once transmission is below this (or after MAX_DOUBLINGS).
+CONVERGED = 1e-13
+MAX_DOUBLINGS = 80
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    """Directions of one hemisphere: |μ|, sinθ cosφ, weight (Σ w = 2π sr)."""
+
+    mu: np.ndarray
+    sx: np.ndarray
+    w: np.ndarray
+    phi: np.ndarray
+    n_mu: int
+    n_phi: int
+
+
+@lru_cache(maxsize=32)
+def quadrature(n_mu: int = N_MU, n_phi: int = N_PHI, mu_c: float = 0.0) -> Quadrature:
+    """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ).
+
+    With a critical cosine 0 < μ_c < 1 (total internal reflection at the top
+    face) the μ nodes are split into Gauss rules on [0, μ_c] and [μ_c, 1], so
+    that the kink of the Fresnel factor falls between nodes (as Prahl's
+    adding-doubling does).
+    """
+    if 0.0 < mu_c < 1.0 and n_mu >= 2:
+        n1 = n_mu // 2
+        x1, w1 = np.polynomial.legendre.leggauss(n1)
+        x2, w2 = np.polynomial.legendre.leggauss(n_mu - n1)
+        mu = np.concatenate([0.5 * mu_c * (x1 + 1.0), mu_c + 0.5 * (1.0 - mu_c) * (x2 + 1.0)])
+        wmu = np.concatenate([0.5 * mu_c * w1, 0.5 * (1.0 - mu_c) * w2])
+    else:
+        x, wx = np.polynomial.legendre.leggauss(n_mu)
+        mu, wmu = 0.5 * (x + 1.0), 0.5 * wx
+    phi = (np.arange(n_phi) + 0.5) * np.pi / n_phi
+    wphi = np.full(n_phi, 2.0 * np.pi / n_phi)
+    M, P = np.meshgrid(mu, phi, indexing="ij")
+    W = np.outer(wmu, wphi)
+    sx = np.sqrt(1.0 - M**2) * np.cos(P)
+    return Quadrature(M.ravel(), sx.ravel(), W.ravel(), P.ravel(), n_mu, n_phi)
+
+
+@lru_cache(maxsize=32)
+def real_basis(n_mu: int, n_phi: int) -> np.ndarray:
+    """Unitary V (N, N) in which every operator of the problem is real.
+
+    k along x makes the solution satisfy L(π − φ) = conj L(φ) (mirror x → −x
+    combined with k → −k). With e⁺ = (δ_b + δ_b′)/√2 and e⁻ = i(δ_b − δ_b′)/√2
+    for each mirror pair of azimuth nodes b, b′ = n_φ − 1 − b, Vᴴ A V is real:
+    doubling then runs in real arithmetic, four times cheaper than complex.
+    """
+    N = n_mu * n_phi
+    V = np.zeros((N, N), dtype=complex)
+    col = 0
+    for m in range(n_mu):
+        for b in range(n_phi):
+            bb = n_phi - 1 - b
+            i, j = m * n_phi + b, m * n_phi + bb
+            if b == bb:
+                V[i, col] = 1.0
+                col += 1
+            elif b < bb:
+                V[i, col], V[j, col] = 1 / math.sqrt(2), 1 / math.sqrt(2)
+                V[i, col + 1], V[j, col + 1] = 1j / math.sqrt(2), -1j / math.sqrt(2)
+                col += 2
+    return V
+
+
+def to_real(A: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Vᴴ A V for matrices (…, N, N), Vᴴ a for vectors (…, N); the imaginary part is round-off."""
+    if A.ndim >= 2 and A.shape[-1] == A.shape[-2] == V.shape[0] and A.ndim == 3:
+        return (V.conj().T @ A @ V).real
+    return (A @ V.conj()).real
+
+
+def critical_cosine(eta: float) -> float:
+    """cos θ_c inside a medium of relative index η > 1 (0 when η ≤ 1: no total internal reflection)."""
+    return math.sqrt(1.0 - 1.0 / (eta * eta)) if eta > 1.0 else 0.0
+
+
+def delta_m(g: float, order: int) -> tuple[float, np.ndarray]:
+    """(f, χ_l for l ≤ order): δ-M truncation of Henyey–Greenstein, χ_l = (g^l − f)/(1 − f), f = g^{order+1}."""
+    f = g ** (order + 1) if g != 0.0 else 0.0
+    ls = np.arange(order + 1)
+    return f, (g**ls - f) / (1.0 - f)
+
+
+def legendre_order(n_mu: int, n_phi: int) -> int:
+    """Highest Legendre order of the δ-M phase function the quadrature carries.
+
+    2N_μ − 1 is what Gauss integrates in μ; the azimuth rule aliases orders
+    above 2N_φ − 5 (measured: 8 × 8 at order 15 is 4 % off, at order 11 or with
+    N_φ = 12 within 0.5 %).
+    """
+    return max(1, min(2 * n_mu - 1, 2 * n_phi - 5))
+
+
+def _legendre_phase(cos_t: np.ndarray, chi: np.ndarray) -> np.ndarray:
+    """p(cos θ) = Σ (2l+1)/(4π) χ_l P_l(cos θ) (1/sr)."""
+    coef = (2 * np.arange(chi.size) + 1) * chi / (4.0 * np.pi)
+    return np.polynomial.legendre.legval(cos_t, coef)
+
+
+def phase_matrices(q: Quadrature, chi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(P_same, P_opposite, p_beam_same, p_beam_opposite) on the quadrature (1/sr).
+
+    P_same[i, j]: from direction j into i in the same hemisphere, averaged over
+    the node pair ±φ_j; P_opposite: into the other hemisphere. p_beam_*: from
+    the normal beam direction. Columns are renormalised so that every direction
+    scatters exactly unit probability (they are exact to round-off when the
+    quadrature integrates the series, i.e. order ≤ 2N_μ − 1 and ≤ 2N_φ − 1).
+    """
+    s = np.sqrt(1.0 - q.mu**2)
+    mm = np.outer(q.mu, q.mu)
+    ss = np.outer(s, s)
+    cm = np.cos(q.phi[:, None] - q.phi[None, :])
+    cp = np.cos(q.phi[:, None] + q.phi[None, :])
+    same = 0.5 * (_legendre_phase(mm + ss * cm, chi) + _legendre_phase(mm + ss * cp, chi))
+    opp = 0.5 * (_legendre_phase(-mm + ss * cm, chi) + _legendre_phase(-mm + ss * cp, chi))
+    norm = (same + opp).T @ q.w  # Σ_i P_ij w_i for each source j
+    same, opp = same / norm[None, :], opp / norm[None, :]
+    b_same, b_opp = _legendre_phase(q.mu, chi), _legendre_phase(-q.mu, chi)
+    b_norm = float((b_same + b_opp) @ q.w)
+    return same, opp, b_same / b_norm, b_opp / b_norm
+
+
+@dataclass
+class Slab:
+    """Transport operators of a homogeneous slab, per k (leading axis), lit from either face (symmetric).
+
+    R, T: (K, N, N) radiance → radiance (quadrature weights included); T holds the
+    unscattered diagonal. u, d: (K, N) radiance leaving the top (up) and the bottom
+    (down) for a unit-flux normal beam entering the top; e: the beam left at the bottom.
+    """
+
+    R: np.ndarray
+    T: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    e: float
+
+
+def _pair_exp(a_i: np.ndarray, a_j: np.ndarray, dz: float) -> np.ndarray:
+    """∫₀^Δ e^{−a_j z} e^{−a_i (Δ − z)} dz = (e^{−a_iΔ} − e^{−a_jΔ})/(a_j − a_i), stable when a_i ≈ a_j."""
+    diff = a_j - a_i
+    mean = 0.5 * (a_i + a_j)
+    small = np.abs(diff) * dz < 1e-4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        direct = (np.exp(-a_i * dz) - np.exp(-a_j * dz)) / diff
+    series = dz * np.exp(-mean * dz) * (1.0 + (diff * dz) ** 2 / 24.0)
+    return np.where(small, series, direct)
+
+
+def _one_minus_exp_over(x: np.ndarray, dz: float) -> np.ndarray:
+    """(1 − e^{−xΔ})/x, Re x ≥ 0; Δ at x = 0."""
+    y = x * dz
+    small = np.abs(y) < 1e-8
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = -np.expm1(-y) / x
+    return np.where(small, dz * (1.0 - 0.5 * y), out)
+
+
+def thin_slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, dz: float) -> Slab:
+    """A slab of thickness Δ with exactly integrated attenuation and single scattering.
+
+    ``a`` (K, N): complex extinction per unit depth (σt + i k sx)/μ of each direction.
+    The operators are returned in the real basis of :func:`real_basis`.
+    """
+    same, opp, b_same, b_opp = phases
+    mu, w = q.mu, q.w
+    ai, aj = a[:, :, None], a[:, None, :]
+    R = sigma_s * (opp * w[None, :] / mu[:, None])[None] * _one_minus_exp_over(ai + aj, dz)
+    T = sigma_s * (same * w[None, :] / mu[:, None])[None] * _pair_exp(ai, aj, dz)
+    idx = np.arange(mu.size)
+    T[:, idx, idx] += np.exp(-a * dz)
+    u = sigma_s * (b_opp / mu)[None] * _one_minus_exp_over(a + sigma_t, dz)
+    d = sigma_s * (b_same / mu)[None] * _pair_exp(a, np.full_like(a, sigma_t), dz)
+    V = real_basis(q.n_mu, q.n_phi)
+    return Slab(to_real(R, V), to_real(T, V), to_real(u, V), to_real(d, V), math.exp(-sigma_t * dz))
+
+
+def thin_slab_extrapolated(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, dz: float) -> Slab:
+    """:func:`thin_slab` with its double scattering restored to second order (Richardson).
+
+    The exact-single-scattering slab misses c·Δ² of double scattering; two
+    halves doubled together miss c·Δ²/2. Twice the second minus the first
+    leaves an O(Δ³) error per thin slab, O(Δ²) after doubling.
+    """
+    whole = thin_slab(a, sigma_t, sigma_s, phases, q, dz)
+    halves = _double(thin_slab(a, sigma_t, sigma_s, phases, q, 0.5 * dz))
+    return Slab(2 * halves.R - whole.R, 2 * halves.T - whole.T, 2 * halves.u - whole.u, 2 * halves.d - whole.d,
+                halves.e)
+
+
+def _double(s: Slab) -> Slab:
+    """Two copies of ``s`` on top of each other."""
+    eye = np.eye(s.R.shape[-1])
+    X = np.linalg.inv(eye - s.R @ s.R)
+    D = np.einsum("kij,kj->ki", X, s.d + s.e * np.einsum("kij,kj->ki", s.R, s.u))
+    U = s.e * s.u + np.einsum("kij,kj->ki", s.R, D)
+    TX = s.T @ X
+    TXR = TX @ s.R
+    return Slab(
+        R=s.R + TXR @ s.T,
+        T=TX @ s.T,
+        u=s.u + np.einsum("kij,kj->ki", s.T, U),
+        d=s.e * s.d + np.einsum("kij,kj->ki", s.T, D),
+        e=s.e * s.e,
+    )
+
+
+def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
+    """Operators of a slab of any thickness (``inf``: until transmission has died out), by doubling."""
+    if sigma_s <= 0.0:  # no scattering: attenuation only
+        K, N = a.shape
+        zeros = np.zeros((K, N, N))
+        if math.isinf(thickness_mm):
+            return Slab(zeros, zeros.copy(), np.zeros((K, N)), np.zeros((K, N)), 0.0)
+        T = np.zeros((K, N, N), dtype=complex)
+        T[:, np.arange(N), np.arange(N)] = np.exp(-a * thickness_mm)
+        T = to_real(T, real_basis(q.n_mu, q.n_phi))
+        return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
+    if math.isinf(thickness_mm):  # double until nothing gets through; frequencies that are done drop out
+        s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, THIN / sigma_s)
+        R, u = s.R.copy(), s.u.copy()
+        active = np.arange(a.shape[0])
+        for _ in range(MAX_DOUBLINGS):
+            s = _double(s)
+            R[active], u[active] = s.R, s.u
+            done = (np.abs(s.T).max(axis=(1, 2)) < CONVERGED) & (np.abs(s.d).max(axis=1) < CONVERGED)
+            if done.all():
+                break
+            keep = ~done
+            active = active[keep]
+            s = Slab(s.R[keep], s.T[keep], s.u[keep], s.d[keep], s.e)
+        return Slab(R, np.zeros_like(R), u, np.zeros_like(u), 0.0)
+    n = max(0, math.ceil(math.log2(max(sigma_s * thickness_mm / THIN, 1.0))))
+    s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, thickness_mm / 2**n)
+    for _ in range(n):
+        s = _double(s)
+    return s
+
+
+@dataclass
+class Below:
+    """What lies under a face, seen from above: R (K, N, N), u (K, N) as in :class:`Slab`;
+    t (K, N): flux leaving the bottom of the stack per unit downward radiance; tau (K,): the same
+    for the unit beam; e: the beam that leaves the bottom."""
+
+    R: np.ndarray
+    u: np.ndarray
+    t: np.ndarray
+    tau: np.ndarray
+    e: float
+
+
+def _add_over(layer: Slab, below: Below) -> Below:
+    """``layer`` on top of ``below``."""
+    eye = np.eye(layer.R.shape[-1])
+    X = np.linalg.inv(eye - layer.R @ below.R)  # downward radiance between the two, all bounces
+    D = np.einsum("kij,kj->ki", X, layer.d + layer.e * np.einsum("kij,kj->ki", layer.R, below.u))
+    U = layer.e * below.u + np.einsum("kij,kj->ki", below.R, D)
+    XT = X @ layer.T
+    return Below(
+        R=layer.R + layer.T @ below.R @ XT,
+        u=layer.u + np.einsum("kij,kj->ki", layer.T, U),
+        t=np.einsum("kj,kji->ki", below.t, XT),
+        tau=layer.e * below.tau + np.einsum("kj,kj->k", below.t, D),
+        e=layer.e * below.e,
+    )
+
+
+def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU, n_phi: int = N_PHI
+                          ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k)) of channel c, per unit flux entering the top.
+
+    R̂_ms excludes the top layer's δ-M single scattering R̂_ss (returned for tests);
+    T̂ is diffuse and includes the δ-M forward peak that left the beam.
+    """
+    eta_top, eta_bot = stack.boundary_etas(0)[0], stack.boundary_etas(len(stack.layers) - 1)[1]
+    q = quadrature(n_mu, n_phi, round(critical_cosine(eta_top), 12))
+    order = legendre_order(n_mu, n_phi)
+    k = np.asarray(k, dtype=float)
+    N = q.mu.size
+    V = real_basis(n_mu, n_phi)
+    last = stack.layers[-1]
+    K = k.size
+    if last.is_semi_infinite:
+        below = Below(np.zeros((K, N, N)), np.zeros((K, N)), np.zeros((K, N)), np.zeros(K), 0.0)
+    else:  # the bottom face: Fresnel reflection back up, the rest leaves
+        F_b = fresnel_unpolarised(q.mu, eta_bot)
+        R_b = np.broadcast_to(to_real(np.diag(F_b).astype(complex)[None], V), (K, N, N)).copy()
+        t_b = np.broadcast_to(((1.0 - F_b) * q.mu * q.w) @ V, (K, N)).real.copy()
+        e_b = 1.0 - float(fresnel_unpolarised(np.array([1.0]), eta_bot)[0])
+        below = Below(R_b, np.zeros((K, N)), t_b, np.zeros(K), e_b)
+    ss = None
+    for i in range(len(stack.layers) - 1, -1, -1):
+        layer = stack.layers[i]
+        g = 0.0 if layer.g is None else float(layer.g[c])
+        sigma_s_full = float(layer.sigma_s_reduced[c]) / (1.0 - g)
+        f, chi = delta_m(g, order)
+        sa = float(layer.sigma_a[c])
+        ss_m = sigma_s_full * (1.0 - f)
+        st_m = sa + ss_m
+        phases = phase_matrices(q, chi)
+        a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
+        below = _add_over(slab(a, st_m, ss_m, phases, q, layer.thickness_mm), below)
+        if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
+            ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
+                if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
+    F_t = fresnel_unpolarised(q.mu, eta_top)
+    out = (1.0 - F_t) * q.mu * q.w  # flux leaving the top per unit radiance in each direction
+    F_r = to_real(np.diag(F_t).astype(complex)[None], V)[0]
+    # multiple reflection under the top face: U = (I − R F)^{-1} u
+    U = np.linalg.solve(np.eye(N)[None] - below.R @ F_r[None], below.u[..., None])[..., 0]
+    R_hat = U @ (out @ V).real
+    T_hat = below.tau + np.einsum("kj,kj->k", below.t, U @ F_r.T)
+    R_ss = (ss @ out).real
+    coll = 0.0
+    if not last.is_semi_infinite:  # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
+        coll = below.e / _beam_ratio(stack, c, order)
+        T_hat = T_hat + (below.e - coll)
+    return R_hat - R_ss, T_hat, float(coll), R_ss
+
+
+def _beam_ratio(stack: Stack, c: int, order: int) -> float:
+    """e^{−Σ σt* d} / e^{−Σ σt d}: how much more the δ-M beam keeps than the true unscattered beam."""
+    log = 0.0
+    for layer in stack.layers:
+        g = 0.0 if layer.g is None else float(layer.g[c])
+        f, _ = delta_m(g, order)
+        sigma_s_full = float(layer.sigma_s_reduced[c]) / (1.0 - g)
+        log += f * sigma_s_full * layer.thickness_mm
+    return math.exp(log)
+
+
+def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]:
+    g = 0.0 if layer.g is None else float(layer.g[c])
+    return (float(layer.sigma_a[c]), float(layer.sigma_s_reduced[c]), g, float(layer.thickness_mm), float(layer.eta))
+
+
+@lru_cache(maxsize=2048)
+def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int):
+    stack = Stack(tuple(Layer.create([sa], [ssr] if g == 0.0 else None, d, eta,
+                                     sigma_s=None if g == 0.0 else [ssr / (1 - g)], g=None if g == 0.0 else [g])
+                        for sa, ssr, g, d, eta in layers), outside_eta, below_eta)
+    ms, T, coll, _ = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
+    return ms, T, coll
+
+
+def coarse_frequencies(stack: Stack, k_max: float, per_decade: int = PER_DECADE) -> np.ndarray:
+    """0 plus a log grid from 0.02/L (L the longest diffusion length or thickness) to ``k_max`` (1/mm)."""
+    longest = 0.0
+    for layer in stack.layers:
+        s_tr = np.sqrt(3.0 * layer.sigma_a * (layer.sigma_a + layer.sigma_s_reduced))
+        L = float(np.max(np.where(s_tr > 0, 1.0 / np.maximum(s_tr, 1e-300), 1e4 * layer.mean_free_path)))
+        longest = max(longest, L if layer.is_semi_infinite else max(min(L, 1e4), layer.thickness_mm))
+    k_lo = 0.02 / longest
+    n = max(4, int(math.ceil(math.log10(k_max / k_lo) * per_decade)) + 1)
+    return np.concatenate([[0.0], np.geomspace(k_lo, k_max, n)])
+
+
+def transport_spectra(stack: Stack, k: np.ndarray, n_mu: int = N_MU, n_phi: int = N_PHI,
+                      per_decade: int = PER_DECADE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R̂_ms, T̂) on ``k`` (C, K) and T_collimated (C,); k[0] must be 0.
+
+    The transport is solved on :func:`coarse_frequencies` and interpolated
+    (cubic spline in ln k; ∝ k² below the first frequency, where the spectra
+    are flat). R̂_ms leaves out the top layer's single scattering (added exactly
+    in r by the caller). Per-channel results are cached, so a second call for
+    the same stack (a finer radial grid) costs nothing.
+    """
+    from scipy.interpolate import CubicSpline
+
+    if len({layer.eta for layer in stack.layers}) > 1:
+        raise ValueError("the transport model needs one refractive index for all layers")
+    k = np.asarray(k, dtype=float)
+    if k.size == 1:  # totals only
+        kc = np.array([0.0])
+    else:
+        kc = coarse_frequencies(stack, float(k[-1]), per_decade)
+    C = stack.n_channels
+    R, T, coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C)
+    low = k < kc[1]
+    for c in range(C):
+        key = tuple(_layer_key(layer, c) for layer in stack.layers)
+        ms, tt, coll[c] = _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu, n_phi)
+        if kc.size == 1:
+            R[c], T[c] = ms[0], tt[0]
+            continue
+        for out, f in ((R, ms), (T, tt)):
+            spline = CubicSpline(np.log(kc[1:]), f[1:])
+            out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
+            out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
+    return R, T, coll
