@@ -20,7 +20,7 @@ from .skin import skin_stack
 
 ACCURACY_NM = (450.0, 550.0, 650.0)
 MODELS = (("dipole", "aware"), ("multipole", "symmetric"), ("multipole", "aware"), ("multipole-ad", "aware"),
-          ("pbd", "aware"), ("pbd-ad", "aware"))
+          ("pbd", "aware"), ("pbd-ad", "aware"), ("transport", "aware"))
 
 
 def with_anisotropy(stack: Stack, g: float) -> Stack:

@@ -50,6 +50,10 @@ def _check(stack: Stack) -> float:
     n = stack.layers[0].eta
     if any(abs(layer.eta - n) > 1e-12 for layer in stack.layers):
         raise InputError("adding-doubling needs one refractive index for all layers", where="--model")
+    if not stack.layers[-1].is_semi_infinite and abs(stack.below_eta - stack.outside_eta) > 1e-12:
+        # iadpython puts glass slides between the sample and air: the same medium on both sides
+        raise InputError(f"adding-doubling needs the same medium above and below a finite stack "
+                         f"(outside_eta {stack.outside_eta}, below_eta {stack.below_eta})", where="--model")
     return n
 
 

@@ -344,7 +344,7 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                      r_mm: np.ndarray, n: int = 128) -> np.ndarray:
+                      r_mm: np.ndarray, n: int = 128, sigma_t: float | None = None) -> np.ndarray:
     """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux.
 
     The beam enters at normal incidence, scatters once at depth t ≤ d
@@ -352,10 +352,12 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     top face at distance r (Fresnel transmission out, relative index η).
     Depths are sampled as in pbrt-v3 ``BeamDiffusionSS``:
     t = t_c − ln(1 − u)/σt, t_c = r√(η² − 1) being the depth above which the
-    way out is totally internally reflected.
+    way out is totally internally reflected. ``sigma_t`` replaces the
+    attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS
+    correction, Nakajima & Tanaka 1988); the source stays σs·p.
     """
     r_all = np.asarray(r_mm, dtype=float)
-    st = sigma_a + sigma_s
+    st = sigma_a + sigma_s if sigma_t is None else sigma_t
     out = np.zeros(r_all.size)
     if st <= 0 or sigma_s <= 0:
         return out
@@ -378,14 +380,15 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
 
 
 @lru_cache(maxsize=4096)
-def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float) -> float:
+def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
+                            sigma_t: float | None = None) -> float:
     """∫ R_ss(r) 2πr dr by Gauss–Legendre in ln r over 1e-6…60 mean free paths (dimensionless)."""
-    st = sigma_a + sigma_s
+    st = sigma_a + sigma_s if sigma_t is None else sigma_t
     if st <= 0 or sigma_s <= 0:
         return 0.0
     x, wq = np.polynomial.legendre.leggauss(160)
     lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
     ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
     r = np.exp(ln_r)
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, n=256)
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, n=256, sigma_t=sigma_t)
     return float(np.sum(f * 2 * np.pi * r * r * wq) * 0.5 * (hi - lo))

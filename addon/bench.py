@@ -174,7 +174,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     from .beam_diffusion import single_scattering_total
 
     for model, label in (("pbd", "beam diffusion through the layers + single scattering"),
-                         ("pbd-ad", "pbd + adding-doubling total (default)")):
+                         ("pbd-ad", "pbd + adding-doubling total")):
         def beam(model=model):
             _totals.cache_clear()
             single_scattering_total.cache_clear()
@@ -183,6 +183,21 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         ms, p = _median_ms(beam, reps)
         add(model, label, ms, p.R, p.R_total, compute_profile(stack, r_mc, model=model).R,
             converged=compute_profile(stack, r, model=model, tolerance=1e-10))
+    from .transport import _channel_cached, max_anisotropy, settings_for
+
+    transport_ref = compute_profile(stack, r, model="transport", tolerance=1e-10)
+    for tol in (1e-4, 1e-6) if quick else (1e-4, 1e-6, 1e-10):
+        n_mu, n_phi, per_decade = settings_for(tol, max_anisotropy(stack))
+
+        def transport(tol=tol):
+            _channel_cached.cache_clear()
+            single_scattering_total.cache_clear()
+            return compute_profile(stack, r, model="transport", tolerance=tol)
+
+        ms, p = _median_ms(transport, reps)
+        default = " (default)" if tol == 1e-4 else ""
+        add("transport", f"{n_mu}x{n_phi} directions, {per_decade}/decade in k{default}", ms, p.R, p.R_total,
+            compute_profile(stack, r_mc, model="transport", tolerance=tol).R, converged=transport_ref)
     ms, p = _median_ms(lambda: compute_profile(stack, r, combine="symmetric"), reps)
     add("multipole", "symmetric stacking (D&J 2005)", ms, p.R, p.R_total,
         compute_profile(stack, r_mc, combine="symmetric").R)

@@ -152,10 +152,12 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
                              default=0.03, min=0.001, max=1.0)
     max_lobes: IntProperty(name="Max Lobes", default=1, min=1, max=4,
                            description="random-walk lobes at most (more only where the error demands)")
-    model: EnumProperty(name="Model", items=[("pbd-ad", "Beam Diffusion + exact totals", "best measured"),
+    model: EnumProperty(name="Model", items=[("transport", "Transport", "radiative transfer per spatial frequency; "
+                                              "best measured"),
+                                             ("pbd-ad", "Beam Diffusion + exact totals", ""),
                                              ("multipole-ad", "Multipole + exact totals", ""),
                                              ("multipole", "Multipole", "Donner & Jensen 2005, fastest")],
-                        default="pbd-ad")
+                        default="transport")
     method: EnumProperty(name="Method", items=[("AUTO", "Best Fit", ""), ("RANDOM_WALK", "Random Walk", ""),
                                                ("RANDOM_WALK_SKIN", "Random Walk (Skin)", "")], default="AUTO")
     target_version: EnumProperty(name="Blender Semantics", items=VERSIONS, default="AUTO")

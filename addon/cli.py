@@ -141,7 +141,7 @@ def _add_profile(sub) -> None:
     add_colour_options(p)
     p.add_argument("--r-mm", metavar="R0,R1,…", help="radii in mm (default: 128 radii chosen by tolerance)")
     p.add_argument("--model", default="multipole",
-                   help="multipole (default) | dipole | multipole-ad | pbd | pbd-ad (best measured; see README)")
+                   help="multipole (default) | dipole | multipole-ad | pbd | pbd-ad | transport (best measured; see README)")
     p.add_argument("--combine", default="aware", help="aware (default) | symmetric")
     p.add_argument("--tolerance", type=float, default=1e-4, help="relative error target of the totals (1e-4)")
     p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")

@@ -21,12 +21,14 @@ from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_
 from .layers import Stack
 from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra, combine_layers
+from .transport import single_scattering_profile as transport_ss_profile
+from .transport import single_scattering_totals as transport_ss_totals
 from .transport import transport_spectra
 
 MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad", "transport")
 #: The model the product (bake, render) uses by default: it measures best against the
-#: Monte Carlo reference (README "Model error": totals ≤ 0.7 %, R(r) median 13 % vs 38 % for multipole-ad).
-BEST_MODEL = "pbd-ad"
+#: Monte Carlo reference (README "Model error").
+BEST_MODEL = "transport"
 #: Models that need one refractive index for all layers (adding-doubling totals, the transport
 #: quadrature), and what to use instead when a stack has several.
 ONE_INDEX_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd", "transport": "pbd"}
@@ -40,10 +42,15 @@ DEFAULT_RADII = 128
 
 
 def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
-    """(model, note): an adding-doubling model falls back when the layers' indices differ."""
-    if model in ONE_INDEX_FALLBACK and len({layer.eta for layer in stack.layers}) > 1:
-        plain = ONE_INDEX_FALLBACK[model]
+    """(model, note): a model falls back when the layers' indices differ (or, for the adding-doubling
+    models, when a finite stack has different media above and below)."""
+    if model not in ONE_INDEX_FALLBACK:
+        return model, None
+    plain = ONE_INDEX_FALLBACK[model]
+    if len({layer.eta for layer in stack.layers}) > 1:
         return plain, f"{model} needs one refractive index for all layers; used {plain}"
+    if model != "transport" and not stack.layers[-1].is_semi_infinite and stack.below_eta != stack.outside_eta:
+        return plain, f"{model} needs the same medium above and below a finite stack; used {plain}"
     return model, None
 
 
@@ -120,10 +127,10 @@ def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aw
     return stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
 
 
-def transport_totals(stack: Stack) -> tuple[np.ndarray, np.ndarray]:
+def transport_totals(stack: Stack, tolerance: float = DEFAULT_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
     """(R_total incl. exact single scattering, T_total incl. collimated) of the transport model, R + T ≤ 1."""
-    ms, tt, coll = transport_spectra(stack, np.array([0.0]))
-    R = ms[:, 0] + single_scattering_totals(stack)
+    ms, tt, coll = transport_spectra(stack, np.array([0.0]), tolerance)
+    R = ms[:, 0] + transport_ss_totals(stack, tolerance)
     T = tt[:, 0] + coll
     return R * energy_guard(R, T), T
 
@@ -213,7 +220,8 @@ def compute_profile(
         (:mod:`.beam_stack`); ``"pbd-ad"``: ``pbd`` with the exact adding-doubling total, the
         difference placed in the near field; ``"transport"`` (default of the product): the radiative
         transfer equation solved per spatial frequency by discrete ordinates and doubling
-        (:mod:`.transport`; one index for all layers), single scattering exact.
+        (:mod:`.transport`; one index for all layers), single scattering exact; its quadrature
+        follows ``tolerance`` (:func:`.transport.settings_for`).
     combine
         ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed); multipole models
         only (the beam models solve the layers together and need no adding equations).
@@ -244,7 +252,7 @@ def compute_profile(
     if beam:
         k0 = np.concatenate([[0.0], grid.k])
         if model == "transport":
-            R_t, T_t, coll_t = transport_spectra(stack, k0)
+            R_t, T_t, coll_t = transport_spectra(stack, k0, tolerance)
             both = StackSpectra(R_t, T_t, np.zeros_like(R_t), np.zeros_like(T_t), coll_t)
         else:
             both = beam_stack_spectra(stack, k0, model)
@@ -263,12 +271,15 @@ def compute_profile(
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
     if beam:  # exact single scattering of the top layer, in r
-        ss = single_scattering_profile(stack, grid.r)
+        if model == "transport":
+            ss = transport_ss_profile(stack, grid.r, tolerance)
+        else:
+            ss = single_scattering_profile(stack, grid.r)
         R_grid = R_grid + ss
         # beam sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
         R0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in R_grid])
         T0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in T_grid])
-        ss_total = single_scattering_totals(stack)
+        ss_total = transport_ss_totals(stack, tolerance) if model == "transport" else single_scattering_totals(stack)
         R_total = R_total + ss_total
         f = energy_guard(R_total, T_total)
         R_grid, R0, R_total = R_grid * f[:, None], R0 * f, R_total * f

@@ -5,7 +5,7 @@ Models (identical scene, lights, camera, samples and seed):
 1. ``brdf`` — no subsurface scattering: a diffuse surface with the same total reflectance;
 2. ``dipole`` — the stack replaced by one semi-infinite layer (σa, σs′ thickness-averaged over the top
    1 mm, :func:`addon.bench.homogeneous_equivalent`), its dipole profile baked to Cycles;
-3. ``multipole`` — the product: the layered profile (the default model, ``pbd-ad``) baked to Cycles;
+3. ``multipole`` — the product: the layered profile (the default model, ``transport``) baked to Cycles;
 4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, refractive
    outer boundary) with per-band coefficients;
 5. ``default`` — what a user gets by hand: Random Walk (Skin), Blender's default radius, same colour.

@@ -37,15 +37,20 @@ from functools import lru_cache
 
 import numpy as np
 
+from .beam_diffusion import single_scattering, single_scattering_total
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
-#: Polar nodes per hemisphere and azimuth nodes on [0, π] of the default quadrature
-#: (README "Speed against error": 6 × 8 is within 0.5 % of 14 × 14 on the skin presets).
-N_MU = 6
-N_PHI = 8
+#: Polar nodes per hemisphere and azimuth nodes on [0, π] of the most accurate setting.
+N_MU = 8
+N_PHI = 10
 #: Spatial frequencies per decade at which the transport is solved (cubic spline in ln k between).
 PER_DECADE = 8
+#: (tolerance floor, N_μ, N_φ, frequencies per decade): the first row whose floor is ≤ the requested
+#: tolerance. Measured against 14 × 14 on fitzpatrick_i/iii/v/vi (README "Speed against error"):
+#: 4 × 6 is within 2 % in R(r) and 1 % in totals at ~0.1 s per channel, 6 × 8 within 0.8 % at ~0.35 s,
+#: 8 × 10 within 0.5 % at ~1.2 s.
+SETTINGS = ((1e-5, 4, 6, 8), (1e-7, 6, 8, 8), (0.0, 8, 10, 12))
 #: Scattering optical thickness σs·Δ of the thin layer that doubling starts from.
 THIN = 1e-3
 #: Doubling of a semi-infinite layer stops once transmission is below this (or after MAX_DOUBLINGS).
@@ -293,31 +298,54 @@ def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, t
 
 
 @dataclass
-class Below:
-    """What lies under a face, seen from above: R (K, N, N), u (K, N) as in :class:`Slab`;
-    t (K, N): flux leaving the bottom of the stack per unit downward radiance; tau (K,): the same
-    for the unit beam; e: the beam that leaves the bottom."""
+class Interior:
+    """A stack of slabs between its two faces, lit from either side (all per k, real basis).
 
-    R: np.ndarray
-    u: np.ndarray
-    t: np.ndarray
-    tau: np.ndarray
+    Rt, Tt: diffuse light arriving at the top (reflected up, transmitted to the bottom);
+    Rb, Tb: the same from the bottom. ut, dt: radiance leaving the top (up) and the bottom
+    (down) for a unit beam entering the top going down; ub, db: leaving the bottom (down)
+    and the top (up) for a unit beam entering the bottom going up; e: beam transmission.
+    """
+
+    Rt: np.ndarray
+    Tt: np.ndarray
+    Rb: np.ndarray
+    Tb: np.ndarray
+    ut: np.ndarray
+    dt: np.ndarray
+    ub: np.ndarray
+    db: np.ndarray
     e: float
 
+    @staticmethod
+    def of(s: Slab) -> "Interior":
+        """A homogeneous slab, the same from both sides."""
+        return Interior(s.R, s.T, s.R, s.T, s.u, s.d, s.u, s.d, s.e)
 
-def _add_over(layer: Slab, below: Below) -> Below:
-    """``layer`` on top of ``below``."""
-    eye = np.eye(layer.R.shape[-1])
-    X = np.linalg.inv(eye - layer.R @ below.R)  # downward radiance between the two, all bounces
-    D = np.einsum("kij,kj->ki", X, layer.d + layer.e * np.einsum("kij,kj->ki", layer.R, below.u))
-    U = layer.e * below.u + np.einsum("kij,kj->ki", below.R, D)
-    XT = X @ layer.T
-    return Below(
-        R=layer.R + layer.T @ below.R @ XT,
-        u=layer.u + np.einsum("kij,kj->ki", layer.T, U),
-        t=np.einsum("kj,kji->ki", below.t, XT),
-        tau=layer.e * below.tau + np.einsum("kj,kj->k", below.t, D),
-        e=layer.e * below.e,
+
+def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("kij,kj->ki", A, v)
+
+
+def _add(a: Interior, b: Interior) -> Interior:
+    """``a`` on top of ``b`` (the adding equations, both directions and both beams)."""
+    eye = np.eye(a.Rt.shape[-1])[None]
+    Xd = np.linalg.inv(eye - a.Rb @ b.Rt)  # downward light between the two, all bounces
+    Xu = np.linalg.inv(eye - b.Rt @ a.Rb)  # upward light between the two, all bounces
+    D = _mv(Xd, a.dt + a.e * _mv(a.Rb, b.ut))  # beam from the top
+    U = a.e * b.ut + _mv(b.Rt, D)
+    U2 = _mv(Xu, b.db + b.e * _mv(b.Rt, a.ub))  # beam from the bottom
+    D2 = b.e * a.ub + _mv(a.Rb, U2)
+    return Interior(
+        Rt=a.Rt + a.Tb @ Xu @ b.Rt @ a.Tt,
+        Tt=b.Tt @ Xd @ a.Tt,
+        Rb=b.Rb + b.Tt @ Xd @ a.Rb @ b.Tb,
+        Tb=a.Tb @ Xu @ b.Tb,
+        ut=a.ut + _mv(a.Tb, U),
+        dt=a.e * b.dt + _mv(b.Tt, D),
+        ub=b.ub + _mv(b.Tt, D2),
+        db=b.e * a.db + _mv(a.Tb, U2),
+        e=a.e * b.e,
     )
 
 
@@ -326,7 +354,9 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU,
     """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k)) of channel c, per unit flux entering the top.
 
     R̂_ms excludes the top layer's δ-M single scattering R̂_ss (returned for tests);
-    T̂ is diffuse and includes the δ-M forward peak that left the beam.
+    T̂ is diffuse and includes the δ-M forward peak that left the beam. The beam
+    bounces between the faces (Fresnel at normal incidence); what it leaves
+    through the top after such a bounce is part of R̂ (a δ at r = 0).
     """
     eta_top, eta_bot = stack.boundary_etas(0)[0], stack.boundary_etas(len(stack.layers) - 1)[1]
     q = quadrature(n_mu, n_phi, round(critical_cosine(eta_top), 12))
@@ -334,19 +364,9 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU,
     k = np.asarray(k, dtype=float)
     N = q.mu.size
     V = real_basis(n_mu, n_phi)
-    last = stack.layers[-1]
-    K = k.size
-    if last.is_semi_infinite:
-        below = Below(np.zeros((K, N, N)), np.zeros((K, N)), np.zeros((K, N)), np.zeros(K), 0.0)
-    else:  # the bottom face: Fresnel reflection back up, the rest leaves
-        F_b = fresnel_unpolarised(q.mu, eta_bot)
-        R_b = np.broadcast_to(to_real(np.diag(F_b).astype(complex)[None], V), (K, N, N)).copy()
-        t_b = np.broadcast_to(((1.0 - F_b) * q.mu * q.w) @ V, (K, N)).real.copy()
-        e_b = 1.0 - float(fresnel_unpolarised(np.array([1.0]), eta_bot)[0])
-        below = Below(R_b, np.zeros((K, N)), t_b, np.zeros(K), e_b)
+    inner = None
     ss = None
-    for i in range(len(stack.layers) - 1, -1, -1):
-        layer = stack.layers[i]
+    for i, layer in enumerate(stack.layers):
         g = 0.0 if layer.g is None else float(layer.g[c])
         sigma_s_full = float(layer.sigma_s_reduced[c]) / (1.0 - g)
         f, chi = delta_m(g, order)
@@ -355,22 +375,39 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU,
         st_m = sa + ss_m
         phases = phase_matrices(q, chi)
         a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
-        below = _add_over(slab(a, st_m, ss_m, phases, q, layer.thickness_mm), below)
+        part = Interior.of(slab(a, st_m, ss_m, phases, q, layer.thickness_mm))
+        inner = part if inner is None else _add(inner, part)
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
                 if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
-    F_t = fresnel_unpolarised(q.mu, eta_top)
-    out = (1.0 - F_t) * q.mu * q.w  # flux leaving the top per unit radiance in each direction
-    F_r = to_real(np.diag(F_t).astype(complex)[None], V)[0]
-    # multiple reflection under the top face: U = (I − R F)^{-1} u
-    U = np.linalg.solve(np.eye(N)[None] - below.R @ F_r[None], below.u[..., None])[..., 0]
-    R_hat = U @ (out @ V).real
-    T_hat = below.tau + np.einsum("kj,kj->k", below.t, U @ F_r.T)
-    R_ss = (ss @ out).real
+    semi = stack.layers[-1].is_semi_infinite
+
+    def face(eta: float) -> tuple[np.ndarray, np.ndarray, float]:
+        F = fresnel_unpolarised(q.mu, eta)
+        F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
+        leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
+        return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
+
+    F_t, out_t, F_t0, leave_t = face(eta_top)
+    F_b, out_b, F_b0, _ = (np.zeros((N, N)), np.zeros(N), 0.0, None) if semi else face(eta_bot)
+    e = inner.e
+    beam_down = 1.0 / (1.0 - F_t0 * F_b0 * e * e)  # the beam bouncing between the faces
+    beam_up = F_b0 * e * beam_down
+    s_top = beam_down * inner.ut + beam_up * inner.db
+    s_bot = beam_down * inner.dt + beam_up * inner.ub
+    # diffuse light between the faces: U (up, at the top face), D (down, at the bottom face)
+    eye = np.eye(N)[None]
+    A = np.block([[eye - inner.Rt @ F_t, -inner.Tb @ F_b], [-inner.Tt @ F_t, eye - inner.Rb @ F_b]])
+    X = np.linalg.solve(A, np.concatenate([s_top, s_bot], axis=1)[..., None])[..., 0]
+    U, D = X[:, :N], X[:, N:]
+    R_hat = U @ out_t + (1.0 - F_t0) * e * beam_up
+    T_hat = D @ out_b
+    R_ss = (ss @ leave_t).real
     coll = 0.0
-    if not last.is_semi_infinite:  # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
-        coll = below.e / _beam_ratio(stack, c, order)
-        T_hat = T_hat + (below.e - coll)
+    if not semi:  # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
+        e_true = e / _beam_ratio(stack, c, order)
+        coll = (1.0 - F_b0) * e_true / (1.0 - F_t0 * F_b0 * e_true * e_true)
+        T_hat = T_hat + ((1.0 - F_b0) * e * beam_down - coll)
     return R_hat - R_ss, T_hat, float(coll), R_ss
 
 
@@ -411,8 +448,29 @@ def coarse_frequencies(stack: Stack, k_max: float, per_decade: int = PER_DECADE)
     return np.concatenate([[0.0], np.geomspace(k_lo, k_max, n)])
 
 
-def transport_spectra(stack: Stack, k: np.ndarray, n_mu: int = N_MU, n_phi: int = N_PHI,
-                      per_decade: int = PER_DECADE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+#: Largest δ-M forward-peak fraction f = g^{order+1} a setting may leave in the beam: g = 0.9 at
+#: order 7 (f = 0.43) is 7 % low in R against adding-doubling, at order 11 (f = 0.28) within 0.5 %.
+MAX_PEAK = 0.3
+
+
+def settings_for(tolerance: float, g_max: float = 0.0) -> tuple[int, int, int]:
+    """(N_μ, N_φ, frequencies per decade) for a profile tolerance and the stack's largest |g|.
+
+    The first row of :data:`SETTINGS` whose floor is ≤ ``tolerance`` and whose
+    Legendre order keeps the forward peak below :data:`MAX_PEAK`; the finest row otherwise.
+    """
+    for floor, n_mu, n_phi, per_decade in SETTINGS:
+        if tolerance >= floor and abs(g_max) ** (legendre_order(n_mu, n_phi) + 1) <= MAX_PEAK:
+            return n_mu, n_phi, per_decade
+    return SETTINGS[-1][1:]
+
+
+def max_anisotropy(stack: Stack) -> float:
+    """Largest |g| over layers and channels (0 for layers given with σs′ only)."""
+    return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
+
+
+def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(R̂_ms, T̂) on ``k`` (C, K) and T_collimated (C,); k[0] must be 0.
 
     The transport is solved on :func:`coarse_frequencies` and interpolated
@@ -425,6 +483,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, n_mu: int = N_MU, n_phi: int 
 
     if len({layer.eta for layer in stack.layers}) > 1:
         raise ValueError("the transport model needs one refractive index for all layers")
+    n_mu, n_phi, per_decade = settings_for(tolerance, max_anisotropy(stack))
     k = np.asarray(k, dtype=float)
     if k.size == 1:  # totals only
         kc = np.array([0.0])
@@ -432,7 +491,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, n_mu: int = N_MU, n_phi: int 
         kc = coarse_frequencies(stack, float(k[-1]), per_decade)
     C = stack.n_channels
     R, T, coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C)
-    low = k < kc[1]
+    low = k < kc[min(1, kc.size - 1)]
     for c in range(C):
         key = tuple(_layer_key(layer, c) for layer in stack.layers)
         ms, tt, coll[c] = _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu, n_phi)
@@ -444,3 +503,34 @@ def transport_spectra(stack: Stack, k: np.ndarray, n_mu: int = N_MU, n_phi: int 
             out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
     return R, T, coll
+
+
+def _top_single_scattering(stack: Stack, c: int, tolerance: float) -> tuple[float, ...]:
+    """Arguments of :func:`.beam_diffusion.single_scattering` for the TMS term of channel c."""
+    top = stack.layers[0]
+    g = 0.0 if top.g is None else float(top.g[c])
+    sigma_s = float(top.sigma_s_reduced[c]) / (1.0 - g)
+    f, _ = delta_m(g, legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2]))
+    sa = float(top.sigma_a[c])
+    return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s
+
+
+def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float = 1e-4) -> np.ndarray:
+    """Once-scattered R(r) of the top layer (C, Nr), 1/mm², as the TMS correction needs it.
+
+    The real Henyey–Greenstein phase function and σs, attenuated with the δ-M
+    σt* = σa + (1 − f)σs: in the scaled problem light scattered into the
+    forward peak is still "unscattered", so the once-scattered light that
+    replaces the solver's own is the scaled problem's (Nakajima & Tanaka 1988).
+    """
+    out = []
+    for c in range(stack.n_channels):
+        sa, ss, g, eta, d, st = _top_single_scattering(stack, c, tolerance)
+        out.append(single_scattering(sa, ss, g, eta, d, r_mm, sigma_t=st))
+    return np.array(out)
+
+
+def single_scattering_totals(stack: Stack, tolerance: float = 1e-4) -> np.ndarray:
+    """∫ of :func:`single_scattering_profile` per channel (C,)."""
+    return np.array([single_scattering_total(*_top_single_scattering(stack, c, tolerance))
+                     for c in range(stack.n_channels)])

@@ -74,13 +74,13 @@ def test_unreachable_target_is_reported():
 
 
 def test_mixed_indices_fall_back_with_a_warning():
-    """Adding-doubling needs one index: a 1.4 over 1.44 stack is baked with pbd and says so."""
+    """The default (transport) needs one index: a 1.4 over 1.44 stack is baked with pbd and says so."""
     from multilayer_skin.addon.layers import Layer, Stack
 
     st = Stack((Layer.create([0.3, 0.5, 1.0], [5.0, 6.0, 8.0], 0.25, 1.4),
                 Layer.create([0.05, 0.3, 0.6], [2.4, 3.0, 4.5], math.inf, 1.44)), 1.0, 1.44)
     res = bake(st, "stack", max_lobes=1)
-    assert any("pbd-ad needs one refractive index" in w and "used pbd" in w for w in res.warnings)
+    assert any("transport needs one refractive index" in w and "used pbd" in w for w in res.warnings)
     assert all(0 < t < 1 for t in res.target_R_total)
 
 

@@ -22,8 +22,10 @@ def test_bench_quick_json_and_plot(tmp_path):
     assert closed["error_vs_converged"] < 1e-3
     one_pair = [r for r in rows if r["setting"] == "1 image pairs"][0]
     assert one_pair["error_vs_converged"] > closed["error_vs_converged"]
-    improved = {r["method"]: r["profile_error_vs_mc"] for r in rows if r["method"] in ("pbd-ad", "multipole-ad")}
-    assert improved["pbd-ad"] < 0.5 * improved["multipole-ad"]  # the default model's R(r) against the MC
+    improved = {r["method"]: r["profile_error_vs_mc"] for r in rows
+                if r["method"] in ("pbd-ad", "multipole-ad") or (r["method"] == "transport" and "(default)" in r["setting"])}
+    assert improved["pbd-ad"] < 0.5 * improved["multipole-ad"]
+    assert improved["transport"] < improved["pbd-ad"]  # the default model's R(r) against the MC
     mc = {r["setting"]: r["error_vs_mc"] for r in rows if r["method"] == "Monte Carlo"}
     assert mc["10000 photons"] > 0 and plot.stat().st_size > 10_000
 

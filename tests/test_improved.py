@@ -20,7 +20,7 @@ EXACT_TWO_LAYER = [((0.1, 4.5, 0.25), (0.015, 2.4), 0.6133), ((0.45, 6.0, 0.25),
 @pytest.mark.parametrize("epi,derm,exact", EXACT_TWO_LAYER)
 def test_two_layer_exact_totals(epi, derm, exact):
     """physics.md §3.2 adding-doubling/MC values; diffusion is off by up to +24 % here."""
-    st = Stack((Layer.create([epi[0]], [epi[1]], epi[2], 1.4), Layer.create([derm[0]], [derm[1]], 20.0, 1.4)), 1.0, 1.4)
+    st = Stack((Layer.create([epi[0]], [epi[1]], epi[2], 1.4), Layer.create([derm[0]], [derm[1]], math.inf, 1.4)), 1.0, 1.4)
     prof = compute_profile(st, [0.0, 0.5], model="multipole-ad")
     assert prof.R_total[0] == pytest.approx(exact, rel=2e-3)
 
@@ -68,11 +68,11 @@ def test_accuracy_command_json():
                           "fitzpatrick_vi", "--json"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout)
-    assert len(out["rows"]) == 2 * 3 * 6  # g × wavelengths × (model, combine) pairs
+    assert len(out["rows"]) == 2 * 3 * 7  # g × wavelengths × (model, combine) pairs
     models = {s["model"] for s in out["summary"]}
-    assert models == {"dipole", "multipole", "multipole-ad", "pbd", "pbd-ad"}
+    assert models == {"dipole", "multipole", "multipole-ad", "pbd", "pbd-ad", "transport"}
     best = min(out["summary"], key=lambda s: s["max_total_error"])
-    assert best["model"] in ("multipole-ad", "pbd-ad")  # both carry the exact adding-doubling total
+    assert best["model"] in ("multipole-ad", "pbd-ad", "transport")  # exact totals or exact transport
 
 
 @pytest.mark.parametrize("albedo,exact", [(0.5, 0.1152), (0.9, 0.4149), (0.99, 0.7527)])

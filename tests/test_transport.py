@@ -1,0 +1,198 @@
+"""The transport model (discrete ordinates per spatial frequency): published values, second methods, the Monte Carlo."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate, special
+
+from multilayer_skin.addon import transport as tr
+from multilayer_skin.addon.adding_doubling import stack_totals
+from multilayer_skin.addon.beam_diffusion import single_scattering
+from multilayer_skin.addon.errors import InputError
+from multilayer_skin.addon.layers import Layer, Stack
+from multilayer_skin.addon.montecarlo import simulate_stack
+from multilayer_skin.addon.presets import load_library
+from multilayer_skin.addon.profile import BEST_MODEL, compute_profile, total_reflectance, usable_model
+from multilayer_skin.addon.skin import skin_stack
+from test_profile import HARD  # the same hard cases the multipole is held to
+
+
+def _one(albedo, g, d, eta, above=1.0, below=1.0):
+    return Stack((Layer.create([1 - albedo], sigma_s=[albedo], g=[g], thickness_mm=d, eta=eta),), above, below)
+
+
+def _totals(stack, tolerance=1e-4):
+    prof = compute_profile(stack, [0.0], model="transport", tolerance=tolerance)
+    return prof.R_total[0], prof.T_total[0]
+
+
+@pytest.mark.parametrize("tol,rel", [(1e-4, 0.012), (1e-6, 0.004)])  # default quadrature, a finer one
+def test_van_de_hulst_slab(tol, rel):
+    """n = 1, albedo 0.9, τ = 2, g = 0.75: R 0.09739, T 0.66096 (van de Hulst 1980, physics.md)."""
+    R, T = _totals(_one(0.9, 0.75, 2.0, 1.0), tol)
+    assert R == pytest.approx(0.09739, rel=rel)
+    assert T == pytest.approx(0.66096, rel=rel)
+
+
+@pytest.mark.parametrize("tol,rel", [(1e-4, 0.012), (1e-6, 0.004)])
+def test_giovanelli_half_space(tol, rel):
+    """n = 1.5, albedo 0.9, g = 0: 0.2600 including the 0.04 specular part (per unit incident flux)."""
+    R, _ = _totals(_one(0.9, 0.0, math.inf, 1.5), tol)
+    assert 0.04 + 0.96 * R == pytest.approx(0.2600, rel=rel)
+
+
+@pytest.mark.parametrize("albedo,expected", [(0.5, 0.0538), (0.9, 0.2579), (0.99, 0.6210)])
+def test_half_space_table(albedo, expected):
+    """physics.md §1.5, n = 1.4, g = 0 half-space totals."""
+    assert _totals(_one(albedo, 0.0, math.inf, 1.4))[0] == pytest.approx(expected, rel=0.012)
+
+
+@pytest.mark.parametrize("epi,derm,exact", [((0.1, 4.5, 0.25), (0.015, 2.4), 0.6133), ((0.45, 6.0, 0.25), (0.05, 3.0), 0.3783),
+                                             ((3.0, 6.0, 0.25), (0.05, 3.0), 0.1054), ((0.45, 6.0, 1.0), (0.05, 3.0), 0.3160)])
+def test_two_layer_exact_totals(epi, derm, exact):
+    """physics.md §3.2 (adding-doubling / MC, epidermis over a half-space dermis, g = 0): within 1 %."""
+    st = Stack((Layer.create([epi[0]], [epi[1]], epi[2], 1.4), Layer.create([derm[0]], [derm[1]], math.inf, 1.4)))
+    assert _totals(st)[0] == pytest.approx(exact, rel=0.01)
+
+
+@pytest.mark.parametrize("albedo,g,d,eta,rel", [(0.99, 0.8, math.inf, 1.4, 0.015), (0.8, 0.8, 0.5, 1.4, 0.04),
+                                               (0.95, 0.9, 3.0, 1.33, 0.025), (0.6, 0.0, 1.0, 1.0, 0.015),
+                                               (0.999, 0.5, 10.0, 1.4, 0.015)])
+def test_totals_against_adding_doubling(albedo, g, d, eta, rel):
+    """Second method: iadpython's adding-doubling totals (its own quadrature; air on both sides).
+
+    Within 1.5 %, except R of a thin (τ = 0.5), forward-scattering slab: 3.5 % low with the
+    default 4 × 6 directions (0.1 % with 6 × 8), and g = 0.9 (it picks 6 × 8 for its forward peak,
+    :data:`transport.MAX_PEAK`): 1.8 % high.
+    """
+    st = _one(albedo, g, d, eta)
+    R_ad, T_ad = stack_totals(st)
+    R, T = _totals(st)
+    assert R == pytest.approx(R_ad[0], rel=rel)
+    assert T == pytest.approx(T_ad[0], rel=0.015, abs=1e-6)
+
+
+@pytest.mark.parametrize("albedo,g,d,eta,above,below", [(0.8, 0.8, 0.5, 1.4, 1.0, 1.4), (0.8, 0.0, 0.5, 1.4, 1.0, 1.4),
+                                                         (0.9, 0.0, 1.0, 1.33, 1.5, 1.5)])
+def test_totals_against_monte_carlo_other_media(albedo, g, d, eta, above, below):
+    """Media other than air outside (index-matched bottom; η < 1 at both faces), where adding-doubling's
+    glass-slide model does not apply: the Monte Carlo totals within 1.5 % + 3 s.e."""
+    st = _one(albedo, g, d, eta, above, below)
+    mc = simulate_stack(st, 100_000, [0.0, 1.0], seed=3)
+    R, T = _totals(st)
+    assert abs(R / mc.R_total[0] - 1) < 0.015 + 3 * mc.R_total_se[0] / mc.R_total[0]
+    assert abs(T / mc.T_total[0] - 1) < 0.015 + 3 * mc.T_total_se[0] / mc.T_total[0]
+
+
+def test_beam_reflected_by_the_bottom_face():
+    """A thin slab in air: the beam that the bottom face reflects comes back out of the top (MC: R 0.035, not 0.019)."""
+    st = _one(0.8, 0.8, 0.5, 1.4)
+    mc = simulate_stack(st, 100_000, [0.0, 1.0], seed=4)
+    assert _totals(st)[0] == pytest.approx(mc.R_total[0], rel=0.08)  # 4 × 6 directions: 5 % low (see above)
+
+
+def test_quadrature_converges():
+    """The default setting against the finest one (tolerance 1e-10), a fitzpatrick_i stack at 550 nm."""
+    stack = skin_stack(load_library().get("fitzpatrick_i").skin, (550.0,))
+    r = np.geomspace(0.5, 2.0, 6)
+    coarse = compute_profile(stack, r, model="transport")
+    fine = compute_profile(stack, r, model="transport", tolerance=1e-10)
+    assert np.max(np.abs(coarse.R[0] / fine.R[0] - 1)) < 0.03
+    assert coarse.R_total[0] == pytest.approx(fine.R_total[0], rel=0.01)
+
+
+def test_cutting_a_medium_into_layers_changes_nothing():
+    """A half-space cut into 0.3 mm + 0.2 mm + half-space has the same spectrum (only the doubling steps differ)."""
+    k = np.concatenate([[0.0], np.geomspace(1e-2, 1e2, 9)])
+    make = lambda d: Layer.create([0.2], sigma_s=[8.0], g=[0.8], thickness_mm=d, eta=1.4)  # noqa: E731
+    whole = Stack((make(math.inf),))
+    cut = Stack((make(0.3), make(0.2), make(math.inf)))
+    a, b = (tr.stack_spectra_channel(s, 0, k, 4, 6) for s in (whole, cut))
+    assert np.max(np.abs(b[0] - a[0]) / a[0][0]) < 1e-3
+
+
+def test_single_scattering_spectrum_against_exact_profile():
+    """The solver's once-scattered spectrum (g = 0, no δ-M) against the Hankel transform of the exact R_ss(r)."""
+    st = _one(0.3, 0.0, math.inf, 1.4)
+    k = np.array([0.0, 0.5, 2.0, 8.0])
+    _, _, _, ss_hat = tr.stack_spectra_channel(st, 0, k, 8, 10)
+    x, w = np.polynomial.legendre.leggauss(400)
+    lo, hi = math.log(1e-6), math.log(60.0)
+    r = np.exp(0.5 * (hi - lo) * x + 0.5 * (hi + lo))
+    f = single_scattering(0.7, 0.3, 0.0, 1.4, math.inf, r, n=512)
+    exact = [np.sum(f * special.j0(kk * r) * 2 * np.pi * r * r * w) * 0.5 * (hi - lo) for kk in k]
+    assert np.allclose(ss_hat, exact, rtol=0.03)
+
+
+def _mc_case(name, lam, g, photons, seed=11):
+    lib = load_library()
+    base = skin_stack(lib.get(name).skin, (lam,))
+    stack = Stack(tuple(Layer.create(L.sigma_a, sigma_s=L.sigma_s_reduced / (1 - g), g=[g], thickness_mm=L.thickness_mm,
+                                     eta=L.eta, name=L.name) for L in base.layers), base.outside_eta, base.below_eta)
+    ell = float(stack.layers[-1].mean_free_path[0])
+    r = np.geomspace(2 * ell, 8 * ell, 6)
+    return stack, r, simulate_stack(stack, photons, r, seed=seed)
+
+
+@pytest.mark.parametrize("name,lam,g", [("fitzpatrick_v", 650.0, 0.8), ("fitzpatrick_v", 650.0, 0.0),
+                                        ("fitzpatrick_i", 550.0, 0.8)])
+def test_radial_profile_against_monte_carlo(name, lam, g):
+    """The cases pbd-ad misses by 20–30 % (thin absorbing epidermis): transport within 10 % + 3 s.e."""
+    stack, r, mc = _mc_case(name, lam, g, 200_000)
+    prof = compute_profile(stack, r, model="transport")
+    tol = 0.10 + 3 * mc.R_se[0] / mc.R[0]
+    assert np.all(np.abs(prof.R[0] / mc.R[0] - 1) < tol)
+    assert abs(prof.R_total[0] / mc.R_total[0] - 1) < 0.015 + 3 * mc.R_total_se[0] / mc.R_total[0]
+
+
+def test_default_and_totals_consistent():
+    assert BEST_MODEL == "transport"
+    stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (450.0, 550.0, 650.0))
+    prof = compute_profile(stack, model="transport")
+    assert np.allclose(prof.R_total, total_reflectance(stack, "transport"), rtol=1e-12)
+    r = prof.r_mm
+    energy = np.trapz(prof.R * 2 * np.pi * r, r, axis=-1)
+    assert np.allclose(energy, prof.R_total, rtol=0.03)
+
+
+def test_mixed_indices():
+    st = Stack((Layer.create([0.1], [4.5], 0.25, 1.4), Layer.create([0.05], [3.0], math.inf, 1.44)))
+    with pytest.raises(InputError, match="one refractive index"):
+        compute_profile(st, model="transport")
+    assert usable_model(st, "transport")[0] == "pbd"
+
+
+def test_adding_doubling_refuses_other_media_below():
+    """iadpython's model has the same medium above and below: a finite stack over index 1.4 is refused
+    (it used to be answered as if air were below); the adding-doubling models fall back, transport does not."""
+    st = _one(0.8, 0.8, 0.5, 1.4, 1.0, 1.4)
+    with pytest.raises(InputError, match="same medium above and below"):
+        stack_totals(st)
+    assert usable_model(st, "pbd-ad")[0] == "pbd"
+    assert usable_model(st, "transport")[0] == "transport"
+
+
+@pytest.mark.parametrize("case", sorted(HARD))
+def test_hard_cases(case):
+    sa, ssr, d, eta = HARD[case]
+    ell = 1 / (sa[0] + ssr[0])
+    stack = Stack((Layer.create(sa, ssr, d, eta),), 1.0, 1.0)
+    prof = compute_profile(stack, [0.0, ell, 10 * ell, 1e4 * ell], model="transport")
+    for arr in (prof.R, prof.T, prof.R_total, prof.T_total):
+        assert np.all(np.isfinite(arr)) and np.all(arr >= 0)
+    assert prof.R_total[0] + prof.T_total[0] <= 1 + 1e-9
+
+
+def test_non_absorbing_half_space_returns_nearly_everything():
+    """σa = 0: doubling to 'infinite' depth (80 doublings) loses 1 % (README known limits), never gains."""
+    R = total_reflectance(_one(1.0, 0.0, math.inf, 1.4), "transport")[0]
+    assert 0.985 < R <= 1.0
+
+
+def test_real_basis_is_unitary_and_makes_operators_real():
+    V = tr.real_basis(3, 5)
+    assert np.allclose(V.conj().T @ V, np.eye(15))
+    q = tr.quadrature(3, 5)
+    a = 2.0 + 1j * 3.0 * q.sx / q.mu  # the extinction of one frequency: mirror pairs are conjugate
+    assert np.abs((V.conj().T @ np.diag(np.exp(-a)) @ V).imag).max() < 1e-14
