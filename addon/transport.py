@@ -14,12 +14,12 @@ the midpoint rule in φ (mirror symmetry φ → −φ keeps [0, π]). Each layer
 reflection and transmission matrices are built by doubling from a thin layer
 whose single scattering is integrated exactly (van de Hulst 1980; Prahl's
 adding-doubling, here with the transverse phase e^{−ikx} in the extinction);
-layers are then added. The top face reflects with the Fresnel factor of each
-direction (total internal reflection included).
+layers are then added. Both faces reflect with the Fresnel factor of each
+direction (total internal reflection included); the beam bounces between them.
 
 Anisotropy uses δ-M scaling (Wiscombe 1977): the phase function's Legendre
-series is kept to order 2N_μ − 1, where the product quadrature integrates it
-exactly, and the forward peak g^{2N_μ} stays in the beam. The once-scattered
+series is kept to the order the product quadrature carries
+(:func:`legendre_order`), and the forward peak g^{order+1} stays in the beam. The once-scattered
 light of the top layer is then replaced by its exact value with the real
 Henyey–Greenstein phase function (Nakajima & Tanaka 1988), evaluated in r by
 :func:`.beam_diffusion.single_scattering`. The spectra returned here are the
@@ -45,12 +45,13 @@ from .layers import Layer, Stack
 N_MU = 8
 N_PHI = 10
 #: Spatial frequencies per decade at which the transport is solved (cubic spline in ln k between).
-PER_DECADE = 8
+PER_DECADE = 16
 #: (tolerance floor, N_μ, N_φ, frequencies per decade): the first row whose floor is ≤ the requested
 #: tolerance. Measured against 14 × 14 on fitzpatrick_i/iii/v/vi (README "Speed against error"):
-#: 4 × 6 is within 2 % in R(r) and 1 % in totals at ~0.1 s per channel, 6 × 8 within 0.8 % at ~0.35 s,
-#: 8 × 10 within 0.5 % at ~1.2 s.
-SETTINGS = ((1e-5, 4, 6, 8), (1e-7, 6, 8, 8), (0.0, 8, 10, 12))
+#: 4 × 6 is within 2 % in R(r) and 1 % in totals, 6 × 8 within 0.8 %, 8 × 10 within 0.5 % (~0.1, 0.35,
+#: 1.2 s per channel at 8 frequencies per decade). 8 per decade is enough for every preset but the
+#: darkest at 450 nm, whose far tail (R ~ 1e-4 of its peak) rings at 8 and is within 3 % of 32 at 16.
+SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
 #: Scattering optical thickness σs·Δ of the thin layer that doubling starts from.
 THIN = 1e-3
 #: Doubling of a semi-infinite layer stops once transmission is below this (or after MAX_DOUBLINGS).
@@ -103,7 +104,7 @@ def real_basis(n_mu: int, n_phi: int) -> np.ndarray:
     k along x makes the solution satisfy L(π − φ) = conj L(φ) (mirror x → −x
     combined with k → −k). With e⁺ = (δ_b + δ_b′)/√2 and e⁻ = i(δ_b − δ_b′)/√2
     for each mirror pair of azimuth nodes b, b′ = n_φ − 1 − b, Vᴴ A V is real:
-    doubling then runs in real arithmetic, four times cheaper than complex.
+    doubling then runs in real arithmetic (measured 1.7× faster than complex).
     """
     N = n_mu * n_phi
     V = np.zeros((N, N), dtype=complex)

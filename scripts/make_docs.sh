@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerate every measured table and figure of the README (about 15 minutes on 2 cores):
+# Regenerate every measured table and figure of the README (about 25 minutes on 2 cores):
 # spectral sampling, speed/error bench + Pareto plot, model error vs Monte Carlo, bake closed loop,
 # comparison renders of a light and a dark preset, Monte Carlo speed; then splice them into README.md.
 set -euo pipefail
@@ -9,7 +9,7 @@ B=.venv/bin/multilayer-skin
 mkdir -p docs
 $B spectral-error > docs/spectral_error.md
 $B bench --plot docs/bench_pareto.png --json > docs/bench.json
-$B accuracy --photons 600000 --json > docs/accuracy.json
+$B accuracy --photons 2000000 --json > docs/accuracy.json
 .venv/bin/python scripts/closed_loop.py > docs/closed_loop.md
 for p in fitzpatrick_iii fitzpatrick_vi; do
   tmp=$(mktemp -d)
