@@ -94,9 +94,7 @@ def stack_totals(stack: Stack, quad_points: int = QUAD_POINTS) -> tuple[np.ndarr
     for c in range(C):
         layers = []
         for layer in stack.layers:
-            g = 0.0 if layer.g is None else float(layer.g[c])
-            mus = float(layer.sigma_s_reduced[c]) / (1.0 - g)
-            layers.append((float(layer.sigma_a[c]), mus, g, float(layer.thickness_mm)))
+            layers.append((*layer.scattering(c), float(layer.thickness_mm)))
         R[c], T[c] = _totals(tuple(layers), n / float(stack.outside_eta), 1.0, 1.0, quad_points)
     return R, T
 

@@ -44,9 +44,8 @@ def smoothing_width(stack: Stack) -> float:
 
 def _top_single_scattering(stack: Stack, c: int) -> tuple[float, float, float, float, float]:
     top = stack.layers[0]
-    g = 0.0 if top.g is None else float(top.g[c])
     et, _ = stack.boundary_etas(0)
-    return float(top.sigma_a[c]), float(top.sigma_s_reduced[c]) / (1 - g), g, et, float(top.thickness_mm)
+    return (*top.scattering(c), et, float(top.thickness_mm))
 
 
 def single_scattering_totals(stack: Stack) -> np.ndarray:

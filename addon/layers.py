@@ -119,6 +119,11 @@ class Layer:
     def channels(self) -> int:
         return int(self.sigma_a.size)
 
+    def scattering(self, c: int) -> tuple[float, float, float]:
+        """(σa, σs, g) of channel c (1/mm, 1/mm, –); layers given with σs′ only have g = 0, σs = σs′."""
+        g = 0.0 if self.g is None else float(self.g[c])
+        return float(self.sigma_a[c]), float(self.sigma_s_reduced[c]) / (1.0 - g), g
+
     @property
     def is_semi_infinite(self) -> bool:
         return math.isinf(self.thickness_mm)

@@ -32,6 +32,8 @@ BEST_MODEL = "transport"
 #: Models that need one refractive index for all layers (adding-doubling totals, the transport
 #: quadrature), and what to use instead when a stack has several.
 ONE_INDEX_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd", "transport": "pbd"}
+#: Models whose totals come from adding-doubling (iadpython: the same medium above and below).
+ADDING_DOUBLING_MODELS = ("multipole-ad", "pbd-ad")
 #: Models whose sources reach the surface: single scattering is added exactly in r and the spectra
 #: are smoothed by a Gaussian of width ε (:func:`.beam_stack.smoothing_width`).
 SURFACE_SOURCE_MODELS = BEAM_MODELS + ("transport",)
@@ -49,7 +51,8 @@ def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
     plain = ONE_INDEX_FALLBACK[model]
     if len({layer.eta for layer in stack.layers}) > 1:
         return plain, f"{model} needs one refractive index for all layers; used {plain}"
-    if model != "transport" and not stack.layers[-1].is_semi_infinite and stack.below_eta != stack.outside_eta:
+    if model in ADDING_DOUBLING_MODELS and not stack.layers[-1].is_semi_infinite \
+            and stack.below_eta != stack.outside_eta:
         return plain, f"{model} needs the same medium above and below a finite stack; used {plain}"
     return model, None
 
@@ -118,7 +121,7 @@ def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aw
         raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
     if model == "transport":
         return transport_totals(stack)[0]
-    if model in ONE_INDEX_FALLBACK:
+    if model in ADDING_DOUBLING_MODELS:
         from .adding_doubling import stack_totals
 
         return stack_totals(stack)[0]
@@ -133,6 +136,16 @@ def transport_totals(stack: Stack, tolerance: float = DEFAULT_TOLERANCE) -> tupl
     R = ms[:, 0] + transport_ss_totals(stack, tolerance)
     T = tt[:, 0] + coll
     return R * energy_guard(R, T), T
+
+
+def _surface_source_parts(stack: Stack, k0: np.ndarray, model: str, tolerance: float):
+    """(spectra on k0 without single scattering, r ↦ R_ss(r), () ↦ ∫R_ss) of a beam or transport model."""
+    if model == "transport":
+        R, T, coll = transport_spectra(stack, k0, tolerance)
+        return (StackSpectra(R, T, np.zeros_like(R), np.zeros_like(T), coll),
+                lambda r: transport_ss_profile(stack, r, tolerance), lambda: transport_ss_totals(stack, tolerance))
+    return (beam_stack_spectra(stack, k0, model), lambda r: single_scattering_profile(stack, r),
+            lambda: single_scattering_totals(stack))
 
 
 def _length_scales(stack: Stack) -> tuple[float, float]:
@@ -242,20 +255,12 @@ def compute_profile(
             f"{len(stack.layers)} layer(s), last thickness {stack.layers[-1].thickness_mm} mm: use --model multipole",
             where="--model dipole",
         )
-    if model == "transport" and len({layer.eta for layer in stack.layers}) > 1:
-        raise InputError("the transport model needs one refractive index for all layers (use --model pbd)",
-                         where="--model transport")
     r_req = None if r_mm is None else _check_r(r_mm)
     beam = model in SURFACE_SOURCE_MODELS
     eps = smoothing_width(stack) if beam else None
     grid = plan_grid(stack, tolerance, eps)
     if beam:
-        k0 = np.concatenate([[0.0], grid.k])
-        if model == "transport":
-            R_t, T_t, coll_t = transport_spectra(stack, k0, tolerance)
-            both = StackSpectra(R_t, T_t, np.zeros_like(R_t), np.zeros_like(T_t), coll_t)
-        else:
-            both = beam_stack_spectra(stack, k0, model)
+        both, ss_profile, ss_totals = _surface_source_parts(stack, np.concatenate([[0.0], grid.k]), model, tolerance)
         blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
         totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated)
         spec = StackSpectra(*(x[:, 1:] * blur for x in (both.R_down, both.T_down, both.R_up, both.T_up)),
@@ -271,15 +276,12 @@ def compute_profile(
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
     if beam:  # exact single scattering of the top layer, in r
-        if model == "transport":
-            ss = transport_ss_profile(stack, grid.r, tolerance)
-        else:
-            ss = single_scattering_profile(stack, grid.r)
+        ss = ss_profile(grid.r)
         R_grid = R_grid + ss
         # beam sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
         R0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in R_grid])
         T0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in T_grid])
-        ss_total = transport_ss_totals(stack, tolerance) if model == "transport" else single_scattering_totals(stack)
+        ss_total = ss_totals()
         R_total = R_total + ss_total
         f = energy_guard(R_total, T_total)
         R_grid, R0, R_total = R_grid * f[:, None], R0 * f, R_total * f

@@ -38,15 +38,12 @@ from functools import lru_cache
 import numpy as np
 
 from .beam_diffusion import single_scattering, single_scattering_total
+from .errors import InputError
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
-#: Polar nodes per hemisphere and azimuth nodes on [0, π] of the most accurate setting.
-N_MU = 8
-N_PHI = 10
-#: Spatial frequencies per decade at which the transport is solved (cubic spline in ln k between).
-PER_DECADE = 16
-#: (tolerance floor, N_μ, N_φ, frequencies per decade): the first row whose floor is ≤ the requested
+#: (tolerance floor, N_μ polar nodes per hemisphere, N_φ azimuth nodes on [0, π], spatial
+#: frequencies per decade at which the transport is solved, a cubic spline in ln k between): the first row whose floor is ≤ the requested
 #: tolerance. Measured against 14 × 14 on fitzpatrick_i/iii/v/vi (README "Speed against error"):
 #: 4 × 6 is within 2 % in R(r) and 1 % in totals, 6 × 8 within 0.8 %, 8 × 10 within 0.5 % (~0.1, 0.35,
 #: 1.2 s per channel at 8 frequencies per decade). 8 per decade is enough for every preset but the
@@ -72,7 +69,7 @@ class Quadrature:
 
 
 @lru_cache(maxsize=32)
-def quadrature(n_mu: int = N_MU, n_phi: int = N_PHI, mu_c: float = 0.0) -> Quadrature:
+def quadrature(n_mu: int, n_phi: int, mu_c: float = 0.0) -> Quadrature:
     """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ).
 
     With a critical cosine 0 < μ_c < 1 (total internal reflection at the top
@@ -125,7 +122,7 @@ def real_basis(n_mu: int, n_phi: int) -> np.ndarray:
 
 def to_real(A: np.ndarray, V: np.ndarray) -> np.ndarray:
     """Vᴴ A V for matrices (…, N, N), Vᴴ a for vectors (…, N); the imaginary part is round-off."""
-    if A.ndim >= 2 and A.shape[-1] == A.shape[-2] == V.shape[0] and A.ndim == 3:
+    if A.ndim == 3:
         return (V.conj().T @ A @ V).real
     return (A @ V.conj()).real
 
@@ -249,19 +246,24 @@ def thin_slab_extrapolated(a: np.ndarray, sigma_t: float, sigma_s: float, phases
                 halves.e)
 
 
+def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched matrix–vector product (K, N, N) · (K, N)."""
+    return np.einsum("kij,kj->ki", A, v)
+
+
 def _double(s: Slab) -> Slab:
     """Two copies of ``s`` on top of each other."""
     eye = np.eye(s.R.shape[-1])
     X = np.linalg.inv(eye - s.R @ s.R)
-    D = np.einsum("kij,kj->ki", X, s.d + s.e * np.einsum("kij,kj->ki", s.R, s.u))
-    U = s.e * s.u + np.einsum("kij,kj->ki", s.R, D)
+    D = _mv(X, s.d + s.e * _mv(s.R, s.u))
+    U = s.e * s.u + _mv(s.R, D)
     TX = s.T @ X
     TXR = TX @ s.R
     return Slab(
         R=s.R + TXR @ s.T,
         T=TX @ s.T,
-        u=s.u + np.einsum("kij,kj->ki", s.T, U),
-        d=s.e * s.d + np.einsum("kij,kj->ki", s.T, D),
+        u=s.u + _mv(s.T, U),
+        d=s.e * s.d + _mv(s.T, D),
         e=s.e * s.e,
     )
 
@@ -324,10 +326,6 @@ class Interior:
         return Interior(s.R, s.T, s.R, s.T, s.u, s.d, s.u, s.d, s.e)
 
 
-def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.einsum("kij,kj->ki", A, v)
-
-
 def _add(a: Interior, b: Interior) -> Interior:
     """``a`` on top of ``b`` (the adding equations, both directions and both beams)."""
     eye = np.eye(a.Rt.shape[-1])[None]
@@ -350,7 +348,7 @@ def _add(a: Interior, b: Interior) -> Interior:
     )
 
 
-def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU, n_phi: int = N_PHI
+def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
                           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k)) of channel c, per unit flux entering the top.
 
@@ -368,11 +366,9 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU,
     inner = None
     ss = None
     for i, layer in enumerate(stack.layers):
-        g = 0.0 if layer.g is None else float(layer.g[c])
-        sigma_s_full = float(layer.sigma_s_reduced[c]) / (1.0 - g)
+        sa, sigma_s, g = layer.scattering(c)
         f, chi = delta_m(g, order)
-        sa = float(layer.sigma_a[c])
-        ss_m = sigma_s_full * (1.0 - f)
+        ss_m = sigma_s * (1.0 - f)
         st_m = sa + ss_m
         phases = phase_matrices(q, chi)
         a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
@@ -383,7 +379,9 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int = N_MU,
                 if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
     semi = stack.layers[-1].is_semi_infinite
 
-    def face(eta: float) -> tuple[np.ndarray, np.ndarray, float]:
+    def face(eta: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """(Fresnel reflection operator, flux leaving per unit radiance — real basis —, F at normal
+        incidence, flux leaving per direction)."""
         F = fresnel_unpolarised(q.mu, eta)
         F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
         leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
@@ -416,28 +414,26 @@ def _beam_ratio(stack: Stack, c: int, order: int) -> float:
     """e^{−Σ σt* d} / e^{−Σ σt d}: how much more the δ-M beam keeps than the true unscattered beam."""
     log = 0.0
     for layer in stack.layers:
-        g = 0.0 if layer.g is None else float(layer.g[c])
+        _, sigma_s, g = layer.scattering(c)
         f, _ = delta_m(g, order)
-        sigma_s_full = float(layer.sigma_s_reduced[c]) / (1.0 - g)
-        log += f * sigma_s_full * layer.thickness_mm
+        log += f * sigma_s * layer.thickness_mm
     return math.exp(log)
 
 
 def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]:
-    g = 0.0 if layer.g is None else float(layer.g[c])
-    return (float(layer.sigma_a[c]), float(layer.sigma_s_reduced[c]), g, float(layer.thickness_mm), float(layer.eta))
+    """Channel c of a layer as a hashable (σa, σs, g, thickness, η)."""
+    return (*layer.scattering(c), float(layer.thickness_mm), float(layer.eta))
 
 
 @lru_cache(maxsize=2048)
 def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int):
-    stack = Stack(tuple(Layer.create([sa], [ssr] if g == 0.0 else None, d, eta,
-                                     sigma_s=None if g == 0.0 else [ssr / (1 - g)], g=None if g == 0.0 else [g])
-                        for sa, ssr, g, d, eta in layers), outside_eta, below_eta)
+    stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
+                  outside_eta, below_eta)
     ms, T, coll, _ = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
     return ms, T, coll
 
 
-def coarse_frequencies(stack: Stack, k_max: float, per_decade: int = PER_DECADE) -> np.ndarray:
+def coarse_frequencies(stack: Stack, k_max: float, per_decade: int) -> np.ndarray:
     """0 plus a log grid from 0.02/L (L the longest diffusion length or thickness) to ``k_max`` (1/mm)."""
     longest = 0.0
     for layer in stack.layers:
@@ -483,7 +479,8 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> t
     from scipy.interpolate import CubicSpline
 
     if len({layer.eta for layer in stack.layers}) > 1:
-        raise ValueError("the transport model needs one refractive index for all layers")
+        raise InputError("the transport model needs one refractive index for all layers (use --model pbd)",
+                         where="--model transport")
     n_mu, n_phi, per_decade = settings_for(tolerance, max_anisotropy(stack))
     k = np.asarray(k, dtype=float)
     if k.size == 1:  # totals only
@@ -509,10 +506,8 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> t
 def _top_single_scattering(stack: Stack, c: int, tolerance: float) -> tuple[float, ...]:
     """Arguments of :func:`.beam_diffusion.single_scattering` for the TMS term of channel c."""
     top = stack.layers[0]
-    g = 0.0 if top.g is None else float(top.g[c])
-    sigma_s = float(top.sigma_s_reduced[c]) / (1.0 - g)
+    sa, sigma_s, g = top.scattering(c)
     f, _ = delta_m(g, legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2]))
-    sa = float(top.sigma_a[c])
     return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s
 
 
