@@ -1,5 +1,8 @@
-"""Blender-free core of Multilayer Skin: physics, spectra, presets, CLI.
+"""The add-on's code, one sub-package per layer (each imports only the layers below it):
 
-Nothing in this package imports :mod:`bpy` at module level, so it runs in
-plain Python (``pip install .``) as well as inside Blender.
+``physics`` (layered transport, no skin or Blender knowledge) ← ``skin`` (chromophores, skin parameters,
+spectra → RGB, presets) ← ``bake`` (Cycles' response and the fit of its random-walk inputs) ← ``studies``
+(bench, accuracy, sampling) ← ``blender`` (properties, panel, scenes, Cycles probes; the only layer here that
+imports :mod:`bpy`) ← ``cli``. The contract is checked by import-linter (``pyproject.toml``,
+``tests/test_architecture.py``).
 """

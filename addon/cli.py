@@ -71,7 +71,7 @@ SKIN_FLAGS = {
 
 def add_skin_options(p: argparse.ArgumentParser, *, preset: bool = True) -> None:
     """Skin parameters (each overrides the preset's value) and, optionally, --preset."""
-    from .skin import PARAMETER_RANGES, SkinParameters
+    from .skin.parameters import PARAMETER_RANGES, SkinParameters
 
     g = p.add_argument_group("skin parameters (Donner & Jensen 2006 two-layer model)")
     if preset:
@@ -84,8 +84,8 @@ def add_skin_options(p: argparse.ArgumentParser, *, preset: bool = True) -> None
 
 
 def add_colour_options(p: argparse.ArgumentParser) -> None:
-    from .colour_pipeline import WORKING_SPACES
-    from .spectral_profile import DEFAULT_STEP_NM
+    from .skin.colour_pipeline import WORKING_SPACES
+    from .skin.spectral_profile import DEFAULT_STEP_NM
 
     g = p.add_argument_group("colour")
     g.add_argument("--spectral-step", type=float, default=DEFAULT_STEP_NM, metavar="NM",
@@ -101,9 +101,9 @@ def skin_requested(args) -> bool:
 
 def resolve_source(args):
     """('stack', Stack) or ('skin', SkinParameters, Preset|None) from --stack / --preset / skin flags."""
-    from .presets import load_library
-    from .skin import SkinParameters
-    from .stackfile import load_stack
+    from .physics.stackfile import load_stack
+    from .skin.parameters import SkinParameters
+    from .skin.presets import load_library
 
     overrides = {k: getattr(args, k, None) for k in SKIN_FLAGS}
     if getattr(args, "stack", None):
@@ -126,8 +126,8 @@ def resolve_source(args):
 
 
 def colour_settings(args):
-    from .colour_pipeline import illuminant_name, working_space_name
-    from .spectral_profile import ColourSettings
+    from .skin.colour_pipeline import illuminant_name, working_space_name
+    from .skin.spectral_profile import ColourSettings
 
     return ColourSettings(args.spectral_step, illuminant_name(args.illuminant), working_space_name(args.working_space),
                           args.rgb_shortcut)
@@ -167,8 +167,8 @@ def _profile_table(prof) -> str:
 def _cmd_profile(args) -> int:
     import time
 
-    from .profile import compute_profile
-    from .spectral_profile import skin_profile
+    from .physics.profile import compute_profile
+    from .skin.spectral_profile import skin_profile
 
     t0 = time.perf_counter()
     kind, source, preset = resolve_source(args)
@@ -206,9 +206,9 @@ def _add_coefficients(sub) -> None:
 
 
 def _cmd_coefficients(args) -> int:
-    from .colour_pipeline import sample_wavelengths
-    from .skin import skin_stack
-    from .spectral_profile import DEFAULT_STEP_NM
+    from .skin.colour_pipeline import sample_wavelengths
+    from .skin.parameters import skin_stack
+    from .skin.spectral_profile import DEFAULT_STEP_NM
 
     kind, params, _ = resolve_source(args)
     if kind != "skin":
@@ -243,8 +243,8 @@ def _add_presets(sub) -> None:
 
 
 def _cmd_presets(args) -> int:
-    from .presets import load_library
-    from .spectral_profile import skin_total_rgb, stack_total_rgb
+    from .skin.presets import load_library
+    from .skin.spectral_profile import skin_total_rgb, stack_total_rgb
 
     settings = colour_settings(args)
     lib = load_library()
@@ -268,8 +268,8 @@ def _cmd_presets(args) -> int:
 
 # --------------------------------------------------------------------------- bake
 def _add_bake(sub) -> None:
-    from .bake import DEFAULT_FIT_TOLERANCE, DEFAULT_MAX_LOBES
-    from .profile import BEST_MODEL
+    from .bake.bake import DEFAULT_FIT_TOLERANCE, DEFAULT_MAX_LOBES
+    from .physics.models import BEST_MODEL
 
     p = sub.add_parser("bake", help="fit Cycles random-walk values (Base Color, Radius) to a layered profile")
     p.add_argument("--stack", metavar="FILE.toml", help="stack file (3 RGB channels, or wavelengths_nm)")
@@ -286,7 +286,7 @@ def _add_bake(sub) -> None:
 
 
 def _cmd_bake(args) -> int:
-    from .bake import bake
+    from .bake.bake import bake
 
     kind, source, preset = resolve_source(args)
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
@@ -330,8 +330,8 @@ def _add_render(sub) -> None:
 
 
 def _cmd_render(args) -> int:
-    from .colour_pipeline import working_space_name
-    from .render_job import check_output_dir, parse_models, run
+    from .blender.render_job import check_output_dir, parse_models, run
+    from .skin.colour_pipeline import working_space_name
 
     models = parse_models(args.models)
     check_output_dir(args.out)
@@ -368,7 +368,7 @@ def _add_reference(sub) -> None:
 
 def reference_stack(args):
     """The stack a reference/bench command runs on (skin sources at a few wavelengths)."""
-    from .skin import skin_stack
+    from .skin.parameters import skin_stack
 
     kind, source, _ = resolve_source(args)
     if kind == "stack":
@@ -378,14 +378,14 @@ def reference_stack(args):
 
 
 def default_reference_radii(stack) -> np.ndarray:
-    from .profile import compute_profile
+    from .physics.profile import compute_profile
 
     r = compute_profile(stack).r_mm
     return r[np.unique(np.linspace(0, r.size - 1, 48).astype(int))]
 
 
 def _cmd_reference(args) -> int:
-    from .montecarlo import simulate_stack
+    from .physics.montecarlo import simulate_stack
 
     stack = reference_stack(args)
     if args.batches < 2:
@@ -422,7 +422,7 @@ def _add_bench(sub) -> None:
 def _cmd_bench(args) -> int:
     from pathlib import Path
 
-    from .bench import pareto_plot, run_bench
+    from .studies.bench import pareto_plot, run_bench
 
     if args.plot:
         parent = Path(args.plot).resolve().parent
@@ -457,7 +457,7 @@ def _add_accuracy(sub) -> None:
 
 
 def _cmd_accuracy(args) -> int:
-    from .accuracy import accuracy_rows, summary
+    from .studies.accuracy import accuracy_rows, summary
 
     names = [n.strip() for n in args.presets.split(",")] if args.presets else None
     rows = accuracy_rows(args.photons, names, progress=lambda s: print(s, file=sys.stderr, flush=True))
@@ -489,9 +489,9 @@ def _add_spectral_error(sub) -> None:
 
 
 def _cmd_spectral_error(args) -> int:
-    from .colour_pipeline import illuminant_name, working_space_name
-    from .presets import load_library
-    from .sampling_study import cheapest_within, sampling_table
+    from .skin.colour_pipeline import illuminant_name, working_space_name
+    from .skin.presets import load_library
+    from .studies.sampling_study import cheapest_within, sampling_table
 
     skins = {p.name: p.skin for p in load_library().presets.values() if p.kind == "skin"}
     rows = sampling_table(skins, working_space_name(args.working_space), illuminant_name(args.illuminant),

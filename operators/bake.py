@@ -2,104 +2,10 @@
 
 from __future__ import annotations
 
-import json
-import math
-
 import bpy
-import numpy as np
 
-from ..addon.blender_props import active_material, has_skin_material
-from ..addon.errors import InputError
-
-
-def working_space() -> str:
-    cs = getattr(bpy.data, "colorspace", None)
-    name = getattr(cs, "working_space", None) if cs is not None else None
-    from ..addon.colour_pipeline import WORKING_SPACES
-
-    return name if name in WORKING_SPACES else "Linear Rec.709"
-
-
-def target_version(settings) -> str:
-    if settings.target_version == "AUTO":
-        return f"{bpy.app.version[0]}.{bpy.app.version[1]}"
-    return settings.target_version
-
-
-def source_of(settings):
-    """('skin', SkinParameters) or ('stack', Stack) for the material's settings."""
-    if settings.preset:
-        from ..addon.presets import load_library
-
-        lib = load_library(user_preset_dir())
-        if settings.preset in lib.presets and lib.presets[settings.preset].kind == "stack":
-            return "stack", lib.presets[settings.preset].stack
-    return "skin", settings.to_params()
-
-
-def user_preset_dir():
-    try:
-        return bpy.utils.extension_path_user(__package__.rsplit(".", 1)[0], path="presets", create=True)
-    except (ValueError, AttributeError, RuntimeError):
-        from ..addon.presets import user_dir
-
-        return user_dir()
-
-
-def bake_material(material, lookups: bool = True, scene=None, progress=None) -> dict:
-    """Bake and write the node group. Everything is computed before any datablock changes; if writing
-    fails the previous group is restored, so a failed bake leaves the material as it was."""
-    from ..addon.bake import bake
-    from ..addon.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
-    from ..addon.spectral_profile import ColourSettings
-    from ..nodes.skin_group import apply_to_material, find_group, scene_mm_per_unit
-    from ..addon.blender_props import parameter_hash
-
-    scene = scene or bpy.context.scene
-    s = material.multilayer_skin
-    kind, source = source_of(s)
-    settings = ColourSettings(working_space=working_space())
-    kw = {"blender_version": target_version(s), "model": s.model, "settings": settings}
-    res = bake(source, kind, method=None if s.method == "AUTO" else s.method, max_lobes=s.max_lobes,
-               tolerance=s.tolerance, **kw)
-    lk_json = None
-    if lookups and kind == "skin":
-        lk_json = {}
-        for i, key in enumerate(("melanin", "hemoglobin")):
-            if progress:
-                progress(0.3 + 0.3 * i)
-            lk = build_lookup(source, res, key, DEFAULT_POINTS, DEFAULT_SPAN, **kw)
-            lk_json[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
-                            "radius_ratio": lk.radius_ratio.tolist()}
-    mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
-    if material.node_tree is None:  # Blender 4.x materials can be node-less
-        material.use_nodes = True
-    old = find_group(material)
-    backup = old.copy() if old is not None else None
-    old_name = old.name if old is not None else None
-    nodes_before = {n.name for n in material.node_tree.nodes}
-    try:
-        apply_to_material(material, res.to_json(), lk_json, s.roughness, mmpu)
-    except Exception:
-        for n in [n for n in material.node_tree.nodes if n.name not in nodes_before]:
-            material.node_tree.nodes.remove(n)
-        if old is not None:
-            for n in material.node_tree.nodes:
-                if n.bl_idname == "ShaderNodeGroup" and n.node_tree == old:
-                    n.node_tree = backup
-            bpy.data.node_groups.remove(old)
-            backup.name = old_name
-        raise
-    if backup is not None:
-        bpy.data.node_groups.remove(backup)
-    record = res.to_json()
-    record.update({"params": source.to_dict() if kind == "skin" else None, "lookups": bool(lk_json),
-                   "span": DEFAULT_SPAN, "mm_per_unit": mmpu})
-    s.bake_json = json.dumps(record)
-    s.bake_hash = parameter_hash(s)
-    s.swatch = tuple(float(np.clip(x, 0, 1)) for x in res.target_R_total)
-    s.last_error = ""
-    return record
+from ..addon.blender.material_bake import bake_material
+from ..addon.blender.props import active_material, has_skin_material
 
 
 class MLS_OT_bake(bpy.types.Operator):

@@ -6,16 +6,16 @@ import csv
 import json
 
 import bpy
-
-from ..addon.blender_props import active_material, has_skin_material
 from bpy_extras.io_utils import ExportHelper
+
+from ..addon.blender.props import active_material, has_skin_material
 
 
 def profile_export(settings, path: str, fmt: str) -> dict:
-    from ..addon.gaussians import fit_gaussians
-    from ..addon.profile import BEST_MODEL
-    from ..addon.spectral_profile import ColourSettings, skin_profile
-    from .bake import working_space
+    from ..addon.bake.gaussians import fit_gaussians
+    from ..addon.blender.material_bake import working_space
+    from ..addon.physics.models import BEST_MODEL
+    from ..addon.skin.spectral_profile import ColourSettings, skin_profile
 
     prof, _ = skin_profile(settings.to_params(), settings=ColourSettings(working_space=working_space()),
                            model=BEST_MODEL)

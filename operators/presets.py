@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import bpy
 
-from ..addon.blender_props import active_material, has_skin_material
+from ..addon.blender.props import active_material, has_skin_material
 from ..addon.errors import InputError
 
 SKIN_KEYS = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_mm", "eta", "anisotropy")
 
 
 def _library():
-    from ..addon.presets import load_library
-    from .bake import user_preset_dir
+    from ..addon.blender.material_bake import user_preset_dir
+    from ..addon.skin.presets import load_library
 
     return load_library(user_preset_dir())
 
@@ -85,8 +85,8 @@ class MLS_OT_preset_add(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def execute(self, context):
-        from ..addon.presets import Preset, preset_from_dict, save_preset
-        from .bake import user_preset_dir
+        from ..addon.blender.material_bake import user_preset_dir
+        from ..addon.skin.presets import Preset, preset_from_dict, save_preset
 
         s = active_material(context).multilayer_skin
         name = self.name.strip().lower().replace(" ", "_")

@@ -16,7 +16,7 @@ import tempfile
 
 import bpy
 
-from ..addon.blender_props import active_material, has_skin_material
+from ..addon.blender.props import active_material, has_skin_material
 
 _PROGRESS = re.compile(r"\[(\d+)/(\d+)\] (.*)")
 
@@ -56,8 +56,8 @@ class MLS_OT_render_comparison(bpy.types.Operator):
     def execute(self, context):
         mat = active_material(context)
         out = bpy.path.abspath(self.directory) if self.directory else tempfile.mkdtemp(prefix="multilayer_skin_")
+        from ..addon.blender.render_job import check_output_dir
         from ..addon.errors import InputError
-        from ..addon.render_job import check_output_dir
 
         try:
             check_output_dir(out)

@@ -1,9 +1,9 @@
-"""Measure Cycles' subsurface response and write addon/data/cycles_calibration.json.
+"""Measure Cycles' subsurface response and write addon/bake/data/cycles_calibration.json.
 
 For each method (RANDOM_WALK, RANDOM_WALK_SKIN) and Base Color A on a grid, renders
 the total and the radial CDF C(a) of a thick slab (radius 1 scene unit, IOR 1.4,
 entry roughness α = 0.16, i.e. Principled Roughness 0.4; anisotropy 0) with the
-recipe of blender.md §2 (addon/cycles_harness.py). Three albedos share one render
+recipe of blender.md §2 (addon/blender/cycles_harness.py). Three albedos share one render
 (one per RGB channel). Run with the pinned pip bpy:
 
     .venv/bin/python scripts/calibrate_cycles.py [--samples 4096]
@@ -31,11 +31,10 @@ IOR, ROUGHNESS = 1.4, 0.16
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=4096)
-    ap.add_argument("--out", default=str(ROOT / "addon" / "data" / "cycles_calibration.json"))
+    ap.add_argument("--out", default=str(ROOT / "addon" / "bake" / "data" / "cycles_calibration.json"))
     args = ap.parse_args()
     import bpy
-
-    from multilayer_skin.addon import cycles_harness as H
+    from multilayer_skin.addon.blender import cycles_harness as H
 
     t0 = time.time()
     methods = {}

@@ -7,11 +7,10 @@ import sys
 
 import numpy as np
 import pytest
-
-from multilayer_skin.addon.bake import bake
-from multilayer_skin.addon.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
+from multilayer_skin.addon.bake.bake.bake import bake
+from multilayer_skin.addon.bake.bake.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
 from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.presets import load_library
+from multilayer_skin.addon.skin.presets import load_library
 
 LIB = load_library("/nonexistent")
 
@@ -75,7 +74,7 @@ def test_unreachable_target_is_reported():
 
 def test_mixed_indices_fall_back_with_a_warning():
     """The default (transport) needs one index: a 1.4 over 1.44 stack is baked with pbd and says so."""
-    from multilayer_skin.addon.layers import Layer, Stack
+    from multilayer_skin.addon.physics.layers import Layer, Stack
 
     st = Stack((Layer.create([0.3, 0.5, 1.0], [5.0, 6.0, 8.0], 0.25, 1.4),
                 Layer.create([0.05, 0.3, 0.6], [2.4, 3.0, 4.5], math.inf, 1.44)), 1.0, 1.44)
@@ -94,7 +93,7 @@ def test_bad_arguments():
 
 
 def test_lookup_error_at_off_sample_points():
-    from multilayer_skin.addon.lookup import build_lookup, lookup_error
+    from multilayer_skin.addon.bake.bake.lookup import build_lookup, lookup_error
 
     params = LIB.get("fitzpatrick_iii").skin
     base = bake(params, "skin", method="RANDOM_WALK_SKIN", max_lobes=1, model="multipole")
@@ -144,8 +143,8 @@ def test_closed_loop_cycles_cdf(baked):
     (seed-to-seed spread of two renders) + the calibration table's noise (±0.001 per value, blender.md §2,
     taken as 0.003 for interpolation).
     """
-    from multilayer_skin.addon.cycles_harness import measure_baked_cdf
-    from multilayer_skin.addon.fit import profile_cdf
+    from multilayer_skin.addon.bake.bake.fit import profile_cdf
+    from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
 
     target = baked.target
     cdf = profile_cdf(target)

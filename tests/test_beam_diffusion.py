@@ -4,15 +4,14 @@ import math
 
 import numpy as np
 import pytest
+from multilayer_skin.addon.physics import beam_diffusion as bd
+from multilayer_skin.addon.physics.fresnel import diffuse_fresnel_reflectance_exact
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.montecarlo import simulate_stack
+from multilayer_skin.addon.physics.profile import compute_profile, total_reflectance
+from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.presets import load_library
 from scipy import integrate
-
-from multilayer_skin.addon import beam_diffusion as bd
-from multilayer_skin.addon.fresnel import diffuse_fresnel_reflectance_exact
-from multilayer_skin.addon.layers import Layer, Stack
-from multilayer_skin.addon.montecarlo import simulate_stack
-from multilayer_skin.addon.presets import load_library
-from multilayer_skin.addon.profile import compute_profile, total_reflectance
-from multilayer_skin.addon.skin import skin_stack
 from test_profile import HARD  # the same hard cases the multipole is held to
 
 K = np.concatenate([[0.0], np.geomspace(1e-3, 1e3, 25)])

@@ -49,7 +49,7 @@ def test_register_bake_rebake_unregister(addon, tmp_path):
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
         assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin"]  # never a .001
         # live update through the map inputs: fast, and the group node follows
-        from multilayer_skin.addon.blender_props import LAST_UPDATE_MS
+        from multilayer_skin.addon.blender.props import LAST_UPDATE_MS
         from multilayer_skin.nodes.skin_group import find_group
 
         mat.multilayer_skin.melanin = 0.012
@@ -104,7 +104,7 @@ def test_unregister_leaves_nothing():
 
 
 def test_cli_command_handler(addon, capsys):
-    from multilayer_skin.addon import blender_registration as R
+    import multilayer_skin as R
 
     assert R._CLI["handle"] is not None
     assert R._cli_handler(["presets", "--json"]) == 0

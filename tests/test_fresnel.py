@@ -2,8 +2,11 @@
 
 import numpy as np
 import pytest
-
-from multilayer_skin.addon.fresnel import boundary_factor, diffuse_fresnel_reflectance, diffuse_fresnel_reflectance_exact
+from multilayer_skin.addon.physics.fresnel import (
+    boundary_factor,
+    diffuse_fresnel_reflectance,
+    diffuse_fresnel_reflectance_exact,
+)
 
 # η: exact F_dr (physics.md §1.3, computed independently there)
 EXACT = {0.714: 0.07681, 0.9: 0.02746, 1.1: 0.19434, 1.3: 0.44446, 1.33: 0.47195, 1.4: 0.52899, 1.5: 0.59635, 2.0: 0.79015}

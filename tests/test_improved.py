@@ -4,14 +4,13 @@ import math
 
 import numpy as np
 import pytest
-
-from multilayer_skin.addon.adding_doubling import stack_totals
 from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.layers import Layer, Stack
-from multilayer_skin.addon.montecarlo import simulate_stack
-from multilayer_skin.addon.presets import load_library
-from multilayer_skin.addon.profile import compute_profile
-from multilayer_skin.addon.skin import skin_stack
+from multilayer_skin.addon.physics.adding_doubling import stack_totals
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.montecarlo import simulate_stack
+from multilayer_skin.addon.physics.profile import compute_profile
+from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.presets import load_library
 
 EXACT_TWO_LAYER = [((0.1, 4.5, 0.25), (0.015, 2.4), 0.6133), ((0.45, 6.0, 0.25), (0.05, 3.0), 0.3783),
                    ((3.0, 6.0, 0.25), (0.05, 3.0), 0.1054), ((0.45, 6.0, 1.0), (0.05, 3.0), 0.3160)]

@@ -7,9 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-
-from multilayer_skin.addon.layers import Layer, Stack
-from multilayer_skin.addon.montecarlo import bin_edges, simulate_stack
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.montecarlo import bin_edges, simulate_stack
 
 
 def slab(a, tau, g, d_mm, n, outside=1.0, below=1.0, mut=10.0):

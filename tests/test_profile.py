@@ -4,14 +4,13 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate
-
 from conftest import jensen_profile, jensen_total, slab_totals_by_images
 from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.layers import Layer, Stack
-from multilayer_skin.addon.multipole import slab_profile_images
-from multilayer_skin.addon.fresnel import boundary_factor
-from multilayer_skin.addon.profile import compute_profile
+from multilayer_skin.addon.physics.fresnel import boundary_factor
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.multipole import slab_profile_images
+from multilayer_skin.addon.physics.profile import compute_profile
+from scipy import integrate
 
 SKIN1 = (0.032, 0.74, 1.3)  # Jensen 2001 Skin1, red (σa, σs′, η)
 HALF_SPACES = [SKIN1, (0.17, 0.88, 1.3), (0.48, 1.01, 1.3), (0.0014, 0.70, 1.3), (3.0, 6.0, 1.4), (0.01, 1.0, 1.0)]
@@ -205,7 +204,7 @@ def test_thin_layer_continuity():
 
 def test_random_stacks_invariants():
     """Seeded sweep over extreme ranges: finite, non-negative, R + T ≤ 1."""
-    from multilayer_skin.addon.profile import stack_spectra
+    from multilayer_skin.addon.physics.models import stack_spectra
 
     rng = np.random.default_rng(20261213)
     worst = 0.0

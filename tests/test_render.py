@@ -37,7 +37,7 @@ def test_tiny_render_job(tmp_path):
 
 @pytest.mark.slow
 def test_deterministic_for_a_seed(tmp_path):
-    from multilayer_skin.addon.render_job import _read
+    from multilayer_skin.addon.blender.render_job import _read
 
     for name in ("a", "b"):
         res = cli("render", "--preset", "fitzpatrick_iii", "--out", str(tmp_path / name), "--models", "multipole",

@@ -7,20 +7,20 @@ import sys
 
 import numpy as np
 import pytest
-
-from multilayer_skin.addon import chromophores as chrom
-from multilayer_skin.addon.colour_pipeline import (
+from multilayer_skin.addon.errors import InputError
+from multilayer_skin.addon.physics.models import stack_spectra
+from multilayer_skin.addon.skin.colour_pipeline import (
     WORKING_SPACES,
     colour_module,
     rgb_to_lab,
     sample_wavelengths,
     spectrum_to_rgb,
 )
-from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.presets import load_library, load_preset_file, save_preset
-from multilayer_skin.addon.profile import stack_spectra
-from multilayer_skin.addon.skin import SkinParameters, skin_stack
-from multilayer_skin.addon.spectral_profile import ColourSettings, skin_profile, skin_total_rgb
+from multilayer_skin.addon.skin.parameters import SkinParameters
+from multilayer_skin.addon.skin.parameters import chromophores as chrom
+from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.presets import load_library, load_preset_file, save_preset
+from multilayer_skin.addon.skin.spectral_profile import ColourSettings, skin_profile, skin_total_rgb
 
 
 # ----------------------------------------------------------------------------- chromophores

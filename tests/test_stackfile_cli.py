@@ -6,9 +6,8 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.stackfile import load_stack
+from multilayer_skin.addon.physics.stackfile import load_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 GOOD = """

@@ -4,17 +4,17 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate, special
-
-from multilayer_skin.addon import transport as tr
-from multilayer_skin.addon.adding_doubling import stack_totals
-from multilayer_skin.addon.beam_diffusion import single_scattering
 from multilayer_skin.addon.errors import InputError
-from multilayer_skin.addon.layers import Layer, Stack
-from multilayer_skin.addon.montecarlo import simulate_stack
-from multilayer_skin.addon.presets import load_library
-from multilayer_skin.addon.profile import BEST_MODEL, compute_profile, total_reflectance, usable_model
-from multilayer_skin.addon.skin import skin_stack
+from multilayer_skin.addon.physics import transport as tr
+from multilayer_skin.addon.physics.adding_doubling import stack_totals
+from multilayer_skin.addon.physics.beam_diffusion import single_scattering
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.montecarlo import simulate_stack
+from multilayer_skin.addon.physics.models import BEST_MODEL, usable_model
+from multilayer_skin.addon.physics.profile import compute_profile, total_reflectance
+from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.presets import load_library
+from scipy import integrate, special
 from test_profile import HARD  # the same hard cases the multipole is held to
 
 

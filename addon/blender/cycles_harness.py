@@ -202,7 +202,7 @@ def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 20
     camera pixel). Returns (mean CDF (3, n), noise estimate (3, n) from the seed-to-seed spread).
     """
     bpy = _bpy()
-    from ..nodes.skin_group import apply_to_material
+    from ...nodes.skin_group import apply_to_material
 
     def make():
         mat = bpy.data.materials.new("baked")

@@ -4,7 +4,7 @@ Models (identical scene, lights, camera, samples and seed):
 
 1. ``brdf`` — no subsurface scattering: a diffuse surface with the same total reflectance;
 2. ``dipole`` — the stack replaced by one semi-infinite layer (σa, σs′ thickness-averaged over the top
-   1 mm, :func:`addon.bench.homogeneous_equivalent`), its dipole profile baked to Cycles;
+   1 mm, :func:`addon.physics.layers.homogeneous_equivalent`), its dipole profile baked to Cycles;
 3. ``multipole`` — the product: the layered profile (the default model, ``transport``) baked to Cycles;
 4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, refractive
    outer boundary) with per-band coefficients;
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 MODELS = ("brdf", "dipole", "multipole", "reference", "default")
 LABELS = {
@@ -70,7 +70,7 @@ def parse_models(text: str | None) -> list[str]:
 def band_coefficients(params, weights_lam: np.ndarray, rgb_total: np.ndarray, r_lam: np.ndarray) -> dict:
     """Per RGB band, the layer coefficients at the wavelength of that band whose total reflectance equals
     the band's RGB total (so the 3-band reference reflects what the spectral pipeline predicts)."""
-    from .skin import skin_stack
+    from ..skin.parameters import skin_stack
 
     bands = {"R": (570.0, 700.0), "G": (490.0, 590.0), "B": (420.0, 510.0)}
     lam_fine = np.arange(400.0, 701.0, 1.0)
@@ -154,7 +154,7 @@ def masked_blur(img: np.ndarray, mask: np.ndarray, size: int = BLUR_PX) -> np.nd
 
 def delta_e_map(img: np.ndarray, ref: np.ndarray, mask: np.ndarray, scale: float, working_space: str) -> np.ndarray:
     """Per-pixel ΔE2000 (img vs ref) on the masked pixels, after one common exposure scale and a masked blur."""
-    from .colour_pipeline import delta_e2000
+    from ..skin.colour_pipeline import delta_e2000
 
     a, b = masked_blur(img, mask), masked_blur(ref, mask)
     out = np.zeros(mask.shape)
@@ -245,13 +245,14 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             raise InputError("--scene needs --object NAME", where="--object")
     import bpy
 
+    from ..bake.bake import bake
+    from ..physics.layers import homogeneous_equivalent
+    from ..physics.models import BEST_MODEL
+    from ..physics.profile import total_reflectance
+    from ..skin.colour_pipeline import sample_wavelengths
+    from ..skin.parameters import skin_stack
+    from ..skin.spectral_profile import ColourSettings, skin_total_rgb, weights_for
     from . import render_scene as S
-    from .bake import bake
-    from .bench import homogeneous_equivalent
-    from .colour_pipeline import sample_wavelengths
-    from .profile import BEST_MODEL, total_reflectance
-    from .skin import skin_stack
-    from .spectral_profile import ColourSettings, skin_total_rgb, weights_for
 
     if scene_file is not None:
         with stdout_to_stderr():

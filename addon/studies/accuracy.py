@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bench import homogeneous_equivalent
-from .layers import Layer, Stack
-from .montecarlo import simulate_stack
-from .presets import load_library
-from .profile import compute_profile
-from .skin import skin_stack
+from ..physics.layers import Layer, Stack, homogeneous_equivalent
+from ..physics.models import get_model
+from ..physics.montecarlo import simulate_stack
+from ..physics.profile import compute_profile
+from ..skin.parameters import skin_stack
+from ..skin.presets import load_library
 
 ACCURACY_NM = (450.0, 550.0, 650.0)
 MODELS = (("dipole", "aware"), ("multipole", "symmetric"), ("multipole", "aware"), ("multipole-ad", "aware"),
@@ -57,7 +57,8 @@ def accuracy_rows(photons: int = 200_000, presets: list[str] | None = None, seed
                 r = radii_for(stack, c)
                 mc = simulate_stack(one, photons, r, seed=seed)
                 for model, combine in MODELS:
-                    target = homogeneous_equivalent(one) if model == "dipole" else one
+                    one_layer = get_model(model).supports.one_semi_infinite_layer
+                    target = homogeneous_equivalent(one) if one_layer else one
                     p = compute_profile(target, r, model=model, combine=combine)
                     ok = mc.R[0] > 20 * mc.R_se[0]  # radii where the MC is good to 5 %
                     rows.append({

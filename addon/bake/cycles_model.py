@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 DATA = Path(__file__).resolve().parent / "data" / "cycles_calibration.json"
 METHODS = ("RANDOM_WALK", "RANDOM_WALK_SKIN")

@@ -15,9 +15,9 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from ..errors import InputError
+from ..physics.layers import Layer, Stack
 from . import chromophores as chrom
-from .errors import InputError
-from .layers import Layer, Stack
 
 #: (min, max, unit, help) of every parameter; used by validation, CLI help and the README.
 PARAMETER_RANGES: dict[str, tuple[float, float, str, str]] = {

@@ -21,7 +21,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError, check_table
+from ..errors import InputError, check_table
 from .layers import Layer, Stack
 
 TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description"}

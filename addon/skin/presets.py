@@ -30,12 +30,12 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError, check_table
-from .layers import Stack
-from .skin import PARAMETER_RANGES, SkinParameters
-from .stackfile import stack_from_dict
+from ..errors import InputError, check_table
+from ..physics.layers import Stack
+from ..physics.stackfile import stack_from_dict
+from .parameters import PARAMETER_RANGES, SkinParameters
 
-BUILTIN_DIR = Path(__file__).resolve().parent.parent / "presets"
+BUILTIN_DIR = Path(__file__).resolve().parents[2] / "presets"
 PRESET_KEYS = {"name", "label", "kind", "description", "source", "skin", "stack", "surface"}
 SURFACE_RANGES = {"roughness": (0.0, 1.0)}
 KINDS = ("skin", "stack")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .layers import Stack
 
 try:  # numba is a hard dependency of the reference only

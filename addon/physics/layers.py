@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .fresnel import boundary_factor
 
 
@@ -205,3 +205,16 @@ class Stack:
         """Boundary factors (A_top, A_bottom) of layer i."""
         et, eb = self.boundary_etas(i)
         return boundary_factor(et), boundary_factor(eb)
+
+
+def homogeneous_equivalent(stack: Stack, depth_mm: float = 1.0) -> Stack:
+    """One semi-infinite layer with σa, σs′ averaged over the top ``depth_mm`` (thickness-weighted)."""
+    z, sa, ss, wsum = 0.0, 0.0, 0.0, 0.0
+    for layer in stack.layers:
+        w = max(0.0, min(layer.thickness_mm, depth_mm - z))
+        sa, ss, wsum, z = sa + w * layer.sigma_a, ss + w * layer.sigma_s_reduced, wsum + w, z + layer.thickness_mm
+        if z >= depth_mm:
+            break
+    top = stack.layers[0]
+    return Stack((Layer.create(sa / wsum, ss / wsum, math.inf, top.eta, "equivalent"),), stack.outside_eta,
+                 stack.outside_eta, stack.channels)

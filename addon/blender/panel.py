@@ -9,7 +9,7 @@ import json
 
 import bpy
 
-from .blender_props import active_material
+from .props import active_material
 
 
 def _section(layout, settings, title: str, icon: str, props) -> tuple:

@@ -1,9 +1,10 @@
 """Radial reflectance/transmittance profiles of a layer stack: the public entry point.
 
-``compute_profile(stack)`` evaluates every layer's closed-form spectrum on one
-shared k-grid (:mod:`.multipole`), folds the layers (:mod:`.stacking`), takes
-totals at k = 0 exactly, and inverts once (:mod:`.hankel`). The k-grid and the
-default radial extent follow from a tolerance (see :func:`plan_grid`).
+``compute_profile(stack, model=…)`` looks the model up (:mod:`.models`), evaluates its
+spectrum on one shared k-grid, takes totals at k = 0 exactly, inverts once
+(:mod:`.hankel`) and adds what the model gives in r (exact single scattering of
+surface-source models). The k-grid and the default radial extent follow from a
+tolerance (see :func:`plan_grid`).
 """
 
 from __future__ import annotations
@@ -14,47 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .beam_stack import (BEAM_MODELS, beam_stack_spectra, beam_totals, energy_guard, single_scattering_profile,
-                         single_scattering_totals, smoothing_width)
-from .errors import InputError
+from ..errors import InputError
+from .beam_stack import energy_guard, smoothing_width
 from .hankel import LogGrid, cumulative_energy, inverse_hankel, resample, value_at_origin
 from .layers import Stack
-from .multipole import slab_profile_images, slab_spectra, thin_layer_weights
-from .stacking import COMBINE_MODES, StackSpectra, combine_layers
-from .transport import single_scattering_profile as transport_ss_profile
-from .transport import single_scattering_totals as transport_ss_totals
-from .transport import transport_spectra
+from .models import DEFAULT_TOLERANCE, get_model
+from .multipole import thin_layer_weights
+from .stacking import COMBINE_MODES, StackSpectra
 
-MODELS = ("multipole", "dipole", "multipole-ad", "pbd", "pbd-ad", "transport")
-#: The model the product (bake, render) uses by default: it measures best against the
-#: Monte Carlo reference (README "Model error").
-BEST_MODEL = "transport"
-#: Models that need one refractive index for all layers (adding-doubling totals, the transport
-#: quadrature), and what to use instead when a stack has several.
-ONE_INDEX_FALLBACK = {"multipole-ad": "multipole", "pbd-ad": "pbd", "transport": "pbd"}
-#: Models whose totals come from adding-doubling (iadpython: the same medium above and below).
-ADDING_DOUBLING_MODELS = ("multipole-ad", "pbd-ad")
-#: Models whose sources reach the surface: single scattering is added exactly in r and the spectra
-#: are smoothed by a Gaussian of width ε (:func:`.beam_stack.smoothing_width`).
-SURFACE_SOURCE_MODELS = BEAM_MODELS + ("transport",)
-
-DEFAULT_TOLERANCE = 1e-4
 #: Number of radii of the default radial grid (r = 0 plus a geometric series).
 DEFAULT_RADII = 128
-
-
-def usable_model(stack: Stack, model: str) -> tuple[str, str | None]:
-    """(model, note): a model falls back when the layers' indices differ (or, for the adding-doubling
-    models, when a finite stack has different media above and below)."""
-    if model not in ONE_INDEX_FALLBACK:
-        return model, None
-    plain = ONE_INDEX_FALLBACK[model]
-    if len({layer.eta for layer in stack.layers}) > 1:
-        return plain, f"{model} needs one refractive index for all layers; used {plain}"
-    if model in ADDING_DOUBLING_MODELS and not stack.layers[-1].is_semi_infinite \
-            and stack.below_eta != stack.outside_eta:
-        return plain, f"{model} needs the same medium above and below a finite stack; used {plain}"
-    return model, None
 
 
 @dataclass
@@ -98,54 +68,9 @@ class Profile:
         }
 
 
-def layer_spectra(stack: Stack, k: np.ndarray) -> list[StackSpectra]:
-    """Per-layer spectra for light from above and from below, on a shared k-grid."""
-    out = []
-    for i, layer in enumerate(stack.layers):
-        a_top, a_bot = stack.boundary_factors(i)
-        args = (layer.sigma_a, layer.sigma_s_reduced, layer.thickness_mm)
-        r_d, t_d, coll = slab_spectra(*args, a_top, a_bot, k)
-        r_u, t_u, _ = slab_spectra(*args, a_bot, a_top, k)
-        out.append(StackSpectra(r_d, t_d, r_u, t_u, coll))
-    return out
-
-
-def stack_spectra(stack: Stack, k: np.ndarray, combine: str = "aware") -> StackSpectra:
-    """Spectra R̂(k), T̂(k) of the whole stack (top-lit and bottom-lit)."""
-    return combine_layers(layer_spectra(stack, k), combine)
-
-
 def total_reflectance(stack: Stack, model: str = "multipole", combine: str = "aware") -> np.ndarray:
     """Total diffuse reflectance per channel without any inverse transform (k = 0, or adding-doubling)."""
-    if model not in MODELS:
-        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
-    if model == "transport":
-        return transport_totals(stack)[0]
-    if model in ADDING_DOUBLING_MODELS:
-        from .adding_doubling import stack_totals
-
-        return stack_totals(stack)[0]
-    if model in BEAM_MODELS:
-        return beam_totals(stack, model)[0]
-    return stack_spectra(stack, np.array([0.0]), combine).R_down[:, 0]
-
-
-def transport_totals(stack: Stack, tolerance: float = DEFAULT_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
-    """(R_total incl. exact single scattering, T_total incl. collimated) of the transport model, R + T ≤ 1."""
-    ms, tt, coll = transport_spectra(stack, np.array([0.0]), tolerance)
-    R = ms[:, 0] + transport_ss_totals(stack, tolerance)
-    T = tt[:, 0] + coll
-    return R * energy_guard(R, T), T
-
-
-def _surface_source_parts(stack: Stack, k0: np.ndarray, model: str, tolerance: float):
-    """(spectra on k0 without single scattering, r ↦ R_ss(r), () ↦ ∫R_ss) of a beam or transport model."""
-    if model == "transport":
-        R, T, coll = transport_spectra(stack, k0, tolerance)
-        return (StackSpectra(R, T, np.zeros_like(R), np.zeros_like(T), coll),
-                lambda r: transport_ss_profile(stack, r, tolerance), lambda: transport_ss_totals(stack, tolerance))
-    return (beam_stack_spectra(stack, k0, model), lambda r: single_scattering_profile(stack, r),
-            lambda: single_scattering_totals(stack))
+    return get_model(model).totals(stack, combine)[0]
 
 
 def _length_scales(stack: Stack) -> tuple[float, float]:
@@ -243,31 +168,25 @@ def compute_profile(
         R(r) > 1e-6 R(0).
     """
     t0 = time.perf_counter()
-    if model not in MODELS:
-        raise InputError(f"unknown model {model!r}; choose from {', '.join(MODELS)}", where="--model")
+    m = get_model(model)
     if combine not in COMBINE_MODES:
         raise InputError(f"unknown combine mode {combine!r}; choose from {', '.join(COMBINE_MODES)}", where="--combine")
     if not (isinstance(tolerance, (int, float)) and 1e-10 <= tolerance <= 0.1):
         raise InputError(f"tolerance must be in [1e-10, 0.1], got {tolerance!r}", where="--tolerance")
-    if model == "dipole" and (len(stack.layers) != 1 or not stack.layers[0].is_semi_infinite):
-        raise InputError(
-            "the dipole describes one semi-infinite layer only; this stack has "
-            f"{len(stack.layers)} layer(s), last thickness {stack.layers[-1].thickness_mm} mm: use --model multipole",
-            where="--model dipole",
-        )
+    m.check(stack)
     r_req = None if r_mm is None else _check_r(r_mm)
-    beam = model in SURFACE_SOURCE_MODELS
+    beam = m.surface_sources
     eps = smoothing_width(stack) if beam else None
     grid = plan_grid(stack, tolerance, eps)
     if beam:
-        both, ss_profile, ss_totals = _surface_source_parts(stack, np.concatenate([[0.0], grid.k]), model, tolerance)
+        both = m.spectra(stack, np.concatenate([[0.0], grid.k]), combine, tolerance)
         blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
         totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated)
         spec = StackSpectra(*(x[:, 1:] * blur for x in (both.R_down, both.T_down, both.R_up, both.T_up)),
                             both.T_collimated)
     else:
-        totals = stack_spectra(stack, np.array([0.0]), combine)
-        spec = stack_spectra(stack, grid.k, combine)
+        totals = m.spectra(stack, np.array([0.0]), combine, tolerance)
+        spec = m.spectra(stack, grid.k, combine, tolerance)
     R_total = totals.R_down[:, 0]
     T_coll = totals.T_collimated
     T_total = totals.T_down[:, 0] + T_coll
@@ -276,19 +195,18 @@ def compute_profile(
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
     if beam:  # exact single scattering of the top layer, in r
-        ss = ss_profile(grid.r)
+        ss = m.single_scattering(stack, grid.r, tolerance)
         R_grid = R_grid + ss
-        # beam sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
+        # sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
         R0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in R_grid])
         T0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in T_grid])
-        ss_total = ss_totals()
+        ss_total = m.single_scattering_totals(stack, tolerance)
         R_total = R_total + ss_total
         f = energy_guard(R_total, T_total)
         R_grid, R0, R_total = R_grid * f[:, None], R0 * f, R_total * f
-    if model == "multipole-ad":
-        from .adding_doubling import stack_totals
-
-        R_ad, T_ad = stack_totals(stack)
+    exact = m.exact_totals(stack)
+    if exact is not None:  # shapes kept, totals made exact (multipole-ad)
+        R_ad, T_ad = exact
         s_r = np.divide(R_ad, R_total, out=np.zeros_like(R_ad), where=R_total > 0)
         t_diff = T_total - T_coll
         s_t = np.divide(np.maximum(T_ad - T_coll, 0.0), t_diff, out=np.zeros_like(T_ad), where=t_diff > 0)
@@ -303,22 +221,15 @@ def compute_profile(
         if beam:  # add the single scattering inside the first grid radius (R_ss ∝ 1/r there)
             energy = energy + (ss_total * f - cumulative_energy(ss, grid, ss[:, 0])[:, -1] * f)[:, None]
         r_req = default_radii(energy, grid, R_total + T_total - T_coll, tolerance, z_min)
-    if model == "dipole":
-        layer = stack.layers[0]
-        a_top, _ = stack.boundary_factors(0)
-        R = np.array(
-            [
-                slab_profile_images(layer.sigma_a[c], layer.sigma_s_reduced[c], math.inf, a_top, 1.0, r_req, 0)[0]
-                for c in range(layer.channels)
-            ]
-        )
+    R = m.direct_profile(stack, r_req)
+    if R is not None:
         T = np.zeros_like(R)
     else:
         R = resample(R_grid, R0, grid, r_req)
         T = resample(T_grid, T0, grid, r_req)
     warnings = []
     for i, layer in enumerate(stack.layers):
-        if not layer.is_semi_infinite and not beam:
+        if not layer.is_semi_infinite and m.stacks_layers:
             thin = layer.thickness_mm * layer.sigma_t_reduced < 1.25
             if thin.any():
                 labels = [stack.channels[c] for c in np.nonzero(thin)[0]]

@@ -10,9 +10,9 @@ import time
 
 import numpy as np
 
-from .colour_pipeline import delta_e2000
-from .skin import SkinParameters
-from .spectral_profile import ColourSettings, skin_profile, skin_total_rgb
+from ..skin.colour_pipeline import delta_e2000
+from ..skin.parameters import SkinParameters
+from ..skin.spectral_profile import ColourSettings, skin_profile, skin_total_rgb
 
 STEPS_NM = (1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
 DELTA_E_LIMIT = 0.5

@@ -29,7 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .layers import Stack
 
 #: Quadrature points (16–24 is the stable range for n = 1, physics.md §7.3).

@@ -19,6 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..physics.layers import Stack
+from ..physics.models import BEST_MODEL, DEFAULT_TOLERANCE, usable_model
+from ..physics.profile import Profile, compute_profile, total_reflectance
 from .colour_pipeline import (
     DEFAULT_ILLUMINANT,
     DEFAULT_WORKING_SPACE,
@@ -27,9 +30,7 @@ from .colour_pipeline import (
     sample_wavelengths,
     working_space_name,
 )
-from .layers import Stack
-from .profile import BEST_MODEL, DEFAULT_TOLERANCE, Profile, compute_profile, total_reflectance, usable_model
-from .skin import SkinParameters, skin_stack
+from .parameters import SkinParameters, skin_stack
 
 #: Default spectral step (nm): the cheapest step with ΔE2000 < 0.5 against 1 nm over all
 #: skin presets (measured by ``multilayer-skin spectral-error``; README table).

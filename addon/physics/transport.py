@@ -37,8 +37,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..errors import InputError
 from .beam_diffusion import single_scattering, single_scattering_total
-from .errors import InputError
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 

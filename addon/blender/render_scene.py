@@ -156,7 +156,7 @@ def default_skin_material(name: str, rgb, roughness: float):
 def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: float | None = None):
     """(2)/(3) a baked Multilayer Skin group (its own group per model, so both stay in the file)."""
     bpy = _bpy()
-    from ..nodes.skin_group import apply_to_material, find_group
+    from ...nodes.skin_group import apply_to_material, find_group
 
     mat = bpy.data.materials.new(name)
     apply_to_material(mat, bake_json, None, roughness, mm_per_unit or MM_PER_UNIT)

@@ -20,17 +20,17 @@ from typing import Callable
 import numpy as np
 from scipy.integrate import trapezoid
 
-from .colour_pipeline import delta_e2000
-from .hankel import resample
-from .layers import Layer, Stack
-from .montecarlo import simulate_stack
-from .multipole import slab_profile_images, slab_spectra_truncated
-from .presets import load_library
-from .profile import compute_profile, plan_grid
-from .hankel import inverse_hankel, value_at_origin
-from .skin import skin_stack
-from .spectral_profile import ColourSettings, skin_total_rgb
-from .stacking import StackSpectra, combine_layers
+from ..physics.hankel import inverse_hankel, resample, value_at_origin
+from ..physics.layers import Stack, homogeneous_equivalent
+from ..physics.models import get_model
+from ..physics.montecarlo import simulate_stack
+from ..physics.multipole import slab_profile_images, slab_spectra_truncated
+from ..physics.profile import compute_profile, plan_grid
+from ..physics.stacking import StackSpectra, combine_layers
+from ..skin.colour_pipeline import delta_e2000
+from ..skin.parameters import skin_stack
+from ..skin.presets import load_library
+from ..skin.spectral_profile import ColourSettings, skin_total_rgb
 
 BENCH_NM = (450.0, 550.0, 650.0)
 
@@ -44,22 +44,9 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
     return float(np.median(times)), out
 
 
-def homogeneous_equivalent(stack: Stack, depth_mm: float = 1.0) -> Stack:
-    """One semi-infinite layer with σa, σs′ averaged over the top ``depth_mm`` (thickness-weighted)."""
-    z, sa, ss, wsum = 0.0, 0.0, 0.0, 0.0
-    for layer in stack.layers:
-        w = max(0.0, min(layer.thickness_mm, depth_mm - z))
-        sa, ss, wsum, z = sa + w * layer.sigma_a, ss + w * layer.sigma_s_reduced, wsum + w, z + layer.thickness_mm
-        if z >= depth_mm:
-            break
-    top = stack.layers[0]
-    return Stack((Layer.create(sa / wsum, ss / wsum, math.inf, top.eta, "equivalent"),), stack.outside_eta,
-                 stack.outside_eta, stack.channels)
-
-
 def truncated_spectra(stack: Stack, k: np.ndarray, n_images: int):
     """Stack spectra with 2n + 1 image pairs per finite layer instead of the closed form (same stacking)."""
-    from .multipole import slab_spectra
+    from ..physics.multipole import slab_spectra
 
     parts = []
     for i, layer in enumerate(stack.layers):
@@ -160,10 +147,9 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         add("multipole", f"closed form, tol {tol:g} (n_k {p.grid['n_k']})", ms, p.R, p.R_total,
             compute_profile(stack, r_mc, tolerance=tol).R)
     compute_profile(stack, [0.0], model="multipole-ad")  # import iadpython outside the timing
-    from .adding_doubling import _totals
 
     def improved():
-        _totals.cache_clear()
+        get_model("multipole-ad").clear_caches()
         return compute_profile(stack, r, model="multipole-ad")
 
     # models other than the multipole: error vs converged = against the same model at tol 1e-10
@@ -171,27 +157,23 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     add("multipole-ad", "multipole shape, adding-doubling totals", ms, p.R, p.R_total,
         compute_profile(stack, r_mc, model="multipole-ad").R,
         converged=compute_profile(stack, r, model="multipole-ad", tolerance=1e-10))
-    from .beam_diffusion import single_scattering_total
-
     for model, label in (("pbd", "beam diffusion through the layers + single scattering"),
                          ("pbd-ad", "pbd + adding-doubling total")):
         def beam(model=model):
-            _totals.cache_clear()
-            single_scattering_total.cache_clear()
+            get_model(model).clear_caches()
             return compute_profile(stack, r, model=model)
 
         ms, p = _median_ms(beam, reps)
         add(model, label, ms, p.R, p.R_total, compute_profile(stack, r_mc, model=model).R,
             converged=compute_profile(stack, r, model=model, tolerance=1e-10))
-    from .transport import _channel_cached, max_anisotropy, settings_for
+    from ..physics.transport import max_anisotropy, settings_for
 
     transport_ref = compute_profile(stack, r, model="transport", tolerance=1e-10)
     for tol in (1e-4, 1e-6) if quick else (1e-4, 1e-6, 1e-10):
         n_mu, n_phi, per_decade = settings_for(tol, max_anisotropy(stack))
 
         def transport(tol=tol):
-            _channel_cached.cache_clear()
-            single_scattering_total.cache_clear()
+            get_model("transport").clear_caches()
             return compute_profile(stack, r, model="transport", tolerance=tol)
 
         ms, p = _median_ms(transport, reps)
@@ -215,7 +197,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     ref_rgb = skin_total_rgb(preset.skin, ColourSettings(1.0), model="multipole")
     for label, cs in (("5 nm", ColourSettings(5.0)), ("20 nm (default)", ColourSettings(20.0)),
                       ("40 nm", ColourSettings(40.0)), ("RGB shortcut", ColourSettings(rgb_shortcut=True))):
-        from .spectral_profile import skin_profile
+        from ..skin.spectral_profile import skin_profile
 
         ms, (rgb_prof, _) = _median_ms(lambda: skin_profile(preset.skin, settings=cs), reps)
         err = _rel(rgb_prof.R_total, ref_rgb)

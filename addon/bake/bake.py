@@ -7,20 +7,18 @@ Nothing here imports bpy; :mod:`nodes.skin_group` writes the result into a node 
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import InputError
+from ..physics.models import BEST_MODEL, usable_model
+from ..physics.profile import Profile, compute_profile
+from ..skin.colour_pipeline import rgb_weights
+from ..skin.spectral_profile import ColourSettings, skin_profile, to_rgb_profile
 from .cycles_model import METHODS, calibration, semantics, to_version
-from .errors import InputError
 from .fit import FitResult, comparison_radii, fit_lobes, profile_cdf
-from .layers import Stack
-from .profile import BEST_MODEL, Profile, compute_profile, usable_model
-from .skin import SkinParameters
-from .spectral_profile import ColourSettings, skin_profile, to_rgb_profile
-from .colour_pipeline import rgb_weights
 
 DEFAULT_FIT_TOLERANCE = 0.03
 DEFAULT_MAX_LOBES = 3

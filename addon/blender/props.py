@@ -7,7 +7,6 @@ only moves the group node's map inputs (microseconds). Other parameters schedule
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -15,7 +14,7 @@ import time
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 
-from .skin import PARAMETER_RANGES, SkinParameters
+from ..skin.parameters import PARAMETER_RANGES, SkinParameters
 
 #: Last measured duration (ms) of a parameter-change callback, shown in the panel and read by the tests.
 LAST_UPDATE_MS = {"value": 0.0}
@@ -41,16 +40,8 @@ def skin_parameters(settings) -> SkinParameters:
         anisotropy=settings.anisotropy)
 
 
-def parameter_hash(settings) -> str:
-    data = {k: getattr(settings, k) for k in ("preset", "melanin", "melanin_blend", "hemoglobin", "oxygenation",
-                                              "epidermis_mm", "dermis_semi_infinite", "dermis_mm", "eta",
-                                              "anisotropy", "tolerance", "max_lobes", "model", "method",
-                                              "target_version", "roughness")}
-    return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def _group_node(material):
-    from ..nodes.skin_group import find_group
+    from ...nodes.skin_group import find_group
 
     ng = find_group(material)
     if ng is None:
@@ -110,7 +101,7 @@ def _schedule_rebake(name: str) -> None:
         settings = mat.multilayer_skin
         if settings.bake_hash == parameter_hash(settings):
             return None
-        from ..operators.bake import bake_material
+        from .material_bake import bake_material, parameter_hash
 
         try:
             bake_material(mat, lookups=False)

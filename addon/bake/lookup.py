@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..skin.parameters import PARAMETER_RANGES, SkinParameters
 from .bake import BakeResult, bake
-from .skin import PARAMETER_RANGES, SkinParameters
 
 #: Octaves of variation either side of the preset (2 → ¼× … 4×).
 DEFAULT_SPAN = 2.0
