@@ -4,7 +4,7 @@ Inside the group: one Principled BSDF per lobe (subsurface only: Subsurface Weig
 and Radius in scene units, Subsurface Scale 1, IOR and Subsurface IOR from the bake, the skin's specular on
 top), mixed by Mix Shader nodes with the lobe weights. Base Color and Radius are multiplied by ratio curves of
 the Melanin Map and Hemoglobin Map inputs (RGB Curves, piecewise linear, baked from the physics by
-:mod:`addon.lookup`). Radii are divided by the "mm per Unit" input, so a model at any scale renders right.
+:mod:`addon.bake.lookup`). Radii are divided by the "mm per Unit" input, so a model at any scale renders right.
 
 Re-baking rebuilds only the nodes inside the group (tagged ``mls_generated``) and keeps the group datablock,
 its interface and every link the user made to the group node: no ``.001`` duplicates.

@@ -22,8 +22,8 @@ def main() -> int:
     ap.add_argument("--presets")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    from multilayer_skin.addon.bake.bake.bake import bake
-    from multilayer_skin.addon.bake.bake.fit import profile_cdf
+    from multilayer_skin.addon.bake.bake import bake
+    from multilayer_skin.addon.bake.fit import profile_cdf
     from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
     from multilayer_skin.addon.blender.render_job import stdout_to_stderr
     from multilayer_skin.addon.skin.presets import load_library

@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from multilayer_skin.addon.bake.bake.bake import bake
-from multilayer_skin.addon.bake.bake.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
+from multilayer_skin.addon.bake.bake import bake
+from multilayer_skin.addon.bake.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
 from multilayer_skin.addon.errors import InputError
 from multilayer_skin.addon.skin.presets import load_library
 
@@ -93,7 +93,7 @@ def test_bad_arguments():
 
 
 def test_lookup_error_at_off_sample_points():
-    from multilayer_skin.addon.bake.bake.lookup import build_lookup, lookup_error
+    from multilayer_skin.addon.bake.lookup import build_lookup, lookup_error
 
     params = LIB.get("fitzpatrick_iii").skin
     base = bake(params, "skin", method="RANDOM_WALK_SKIN", max_lobes=1, model="multipole")
@@ -143,7 +143,7 @@ def test_closed_loop_cycles_cdf(baked):
     (seed-to-seed spread of two renders) + the calibration table's noise (±0.001 per value, blender.md §2,
     taken as 0.003 for interpolation).
     """
-    from multilayer_skin.addon.bake.bake.fit import profile_cdf
+    from multilayer_skin.addon.bake.fit import profile_cdf
     from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
 
     target = baked.target

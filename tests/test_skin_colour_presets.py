@@ -16,9 +16,8 @@ from multilayer_skin.addon.skin.colour_pipeline import (
     sample_wavelengths,
     spectrum_to_rgb,
 )
-from multilayer_skin.addon.skin.parameters import SkinParameters
-from multilayer_skin.addon.skin.parameters import chromophores as chrom
-from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.parameters import SkinParameters, skin_stack
+from multilayer_skin.addon.skin import chromophores as chrom
 from multilayer_skin.addon.skin.presets import load_library, load_preset_file, save_preset
 from multilayer_skin.addon.skin.spectral_profile import ColourSettings, skin_profile, skin_total_rgb
 

@@ -12,7 +12,7 @@ Models (identical scene, lights, camera, samples and seed):
 
 All five share an index-matched skin surface without a specular layer, so the comparison isolates
 subsurface transport (a refractive boundary would leave the volume reference to chance light hits; see
-:func:`addon.render_scene.layered_reference`).
+:func:`addon.blender.render_scene.layered_reference`).
 
 Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view transform),
 ``diff_<model>.png`` (false-colour ΔE2000 against the reference, 0–10), ``contact_sheet.png``,
