@@ -29,9 +29,8 @@ def parse_floats(text: str, field: str) -> list[float]:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's own errors: usage + message, exit 2
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+    def error(self, message: str) -> None:  # argparse's own errors: one line, like every other refusal; exit 2
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(2)
 
 
@@ -330,14 +329,14 @@ def _add_render(sub) -> None:
 
 
 def _cmd_render(args) -> int:
-    from .blender.render_job import check_output_dir, parse_models, run
+    from .blender.render_job import parse_models, run
     from .skin.colour_pipeline import working_space_name
 
     models = parse_models(args.models)
-    check_output_dir(args.out)
     kind, params, preset = resolve_source(args)
     if kind != "skin":
         raise InputError("render needs skin parameters or a skin preset", where="--preset")
+    # run() validates the rest and creates --out only when every input is valid
     metrics = run(params, preset.name if preset else None, args.out, models, args.resolution, args.samples,
                   args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space))
 

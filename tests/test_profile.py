@@ -203,7 +203,7 @@ def test_thin_layer_continuity():
 
 
 def test_random_stacks_invariants():
-    """Seeded sweep over extreme ranges: finite, non-negative, R + T ≤ 1."""
+    """Seeded sweep over extreme ranges (relative indices below 1 from the media around): finite, ≥ 0, R + T ≤ 1."""
     from multilayer_skin.addon.physics.models import stack_spectra
 
     rng = np.random.default_rng(20261213)
@@ -216,7 +216,7 @@ def test_random_stacks_invariants():
             ssr = 10 ** rng.uniform(-3, 2.5, 3)
             last = i == n_layers - 1
             d = math.inf if last and rng.random() < 0.5 else float(10 ** rng.uniform(-4, 2))
-            layers.append(Layer.create(sa, ssr, d, float(rng.uniform(0.8, 2.0))))
+            layers.append(Layer.create(sa, ssr, d, float(rng.uniform(1.0, 2.0))))
         stack = Stack(tuple(layers), float(rng.uniform(1.0, 1.6)), float(rng.uniform(1.0, 1.6)))
         s = stack_spectra(stack, np.array([0.0, 1.0, 30.0]))
         R, T = s.R_down, s.T_down + s.T_collimated[:, None]

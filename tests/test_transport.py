@@ -116,7 +116,7 @@ def test_single_scattering_spectrum_against_exact_profile():
     """The solver's once-scattered spectrum (g = 0, no δ-M) against the Hankel transform of the exact R_ss(r)."""
     st = _one(0.3, 0.0, math.inf, 1.4)
     k = np.array([0.0, 0.5, 2.0, 8.0])
-    _, _, _, ss_hat = tr.stack_spectra_channel(st, 0, k, 8, 10)
+    _, _, _, ss_hat, _ = tr.stack_spectra_channel(st, 0, k, 8, 10)
     x, w = np.polynomial.legendre.leggauss(400)
     lo, hi = math.log(1e-6), math.log(60.0)
     r = np.exp(0.5 * (hi - lo) * x + 0.5 * (hi + lo))

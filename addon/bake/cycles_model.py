@@ -35,6 +35,9 @@ DATA = Path(__file__).resolve().parent / "data" / "cycles_calibration.json"
 METHODS = ("RANDOM_WALK", "RANDOM_WALK_SKIN")
 #: Oldest Blender the extension supports (blender_manifest.toml).
 MIN_VERSION = (4, 2)
+#: Newest Blender whose Cycles SSS semantics are known (5.2 LTS: the new Random Walk); 5.x point releases after
+#: it are taken to keep them, a major release is refused until measured.
+MAX_VERSION = (5, 99)
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,8 @@ def semantics(version) -> Semantics:
     v = parse_version(version)
     if v < MIN_VERSION:
         raise InputError(f"Blender {v[0]}.{v[1]} is older than the supported 4.2", where="--blender-version")
+    if v > MAX_VERSION:
+        raise InputError(f"Blender {v[0]}.{v[1]}: SSS semantics are known for 4.2–{MAX_VERSION[0]}.x only", where="--blender-version")
     notes = []
     if v < (4, 4):
         notes.append("Blender 4.2/4.3 turn SSS into diffuse for radii under a quarter pixel (small or distant objects)")

@@ -59,6 +59,13 @@ def check_output_dir(path: str | Path) -> Path:
     return p
 
 
+def check_seed(seed) -> int:
+    """A render seed: an integer in [0, 2^31) (Cycles' seed is a 32-bit int; the reference uses seed + 1)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31 - 1:
+        raise InputError(f"seed must be an integer in [0, 2^31 - 1), got {seed!r}", where="--seed")
+    return seed
+
+
 def parse_models(text: str | None) -> list[str]:
     models = [m.strip() for m in (text or ",".join(MODELS)).split(",") if m.strip()]
     bad = [m for m in models if m not in MODELS]
@@ -234,15 +241,18 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     resolution = tuple(resolution or q["resolution"])
     if len(resolution) != 2 or min(resolution) < 8 or max(resolution) > 8192:
         raise InputError(f"resolution must be two integers in 8–8192, got {resolution}", where="--resolution")
-    samples = int(samples or q["samples"])
-    if samples < 1:
-        raise InputError("samples must be >= 1", where="--samples")
-    out = check_output_dir(out_dir)
+    samples = q["samples"] if samples is None else samples
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= 1_000_000:
+        raise InputError(f"samples must be an integer in 1–1000000, got {samples!r}", where="--samples")
+    check_seed(seed)
     if scene_file is not None:
         if not Path(scene_file).is_file():
             raise InputError("no such file", where=f"--scene {scene_file}")
         if not object_name:
             raise InputError("--scene needs --object NAME", where="--object")
+    elif object_name:
+        raise InputError("--object applies to --scene only", where="--object")
+    out = check_output_dir(out_dir)  # created only once every other input is valid
     import bpy
 
     from ..bake.bake import bake

@@ -54,6 +54,10 @@ def _check(stack: Stack) -> float:
         # iadpython puts glass slides between the sample and air: the same medium on both sides
         raise InputError(f"adding-doubling needs the same medium above and below a finite stack "
                          f"(outside_eta {stack.outside_eta}, below_eta {stack.below_eta})", where="--model")
+    if n < stack.outside_eta:
+        # iadpython's quadrature is built for n ≥ 1 relative to the medium above: below it never converges
+        raise InputError(f"adding-doubling needs layers at least as dense as the medium above "
+                         f"(eta {n} < outside_eta {stack.outside_eta})", where="--model")
     return n
 
 

@@ -232,8 +232,11 @@ def _source_segments(stack, k_col: np.ndarray) -> tuple[list[list[tuple]], np.nd
         segs[i].append((np.minimum(sh, d), s, own, left * w))
         if i + 1 < len(layers):  # scatterings in the last `shift` of the layer land below it
             nxt = float(layers[i + 1].thickness_mm)
-            carry = np.minimum(np.minimum(sh, d), nxt)
-            segs[i + 1].append((sh - np.minimum(sh, d), s, carry, left * w * np.exp(-s * own)))
+            # a shift longer than the next layer (thin layers, small σs′) stops at its bottom face: sources
+            # never leave the layer that holds them (past it the closed-form depth integrals overflow)
+            off = np.minimum(sh - np.minimum(sh, d), nxt)
+            carry = np.minimum(np.minimum(sh, d), nxt - off)
+            segs[i + 1].append((off, s, carry, left * w * np.exp(-s * own)))
         left = left * np.exp(-s * (d if i + 1 < len(layers) else own))
     return segs, left
 

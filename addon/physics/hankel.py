@@ -49,12 +49,12 @@ def value_at_origin(spectrum: np.ndarray, grid: LogGrid) -> np.ndarray:
     return trapezoid(spectrum * grid.k**2, dx=grid.dln, axis=-1) / (2.0 * np.pi)
 
 
-def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarray) -> np.ndarray:
+def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarray, clamp: bool = True) -> np.ndarray:
     """Values at radii ``r_out`` (mm) from f on the log grid and f(0).
 
     Cubic spline in ln r inside the grid; linear between r = 0 and the first
     grid radius; 0 beyond the last grid radius (the grid ends decades past
-    where the profile carries energy). Ringing below zero is clamped to 0.
+    where the profile carries energy). Ringing below zero is clamped to 0 unless ``clamp`` is False.
     """
     r_out = np.asarray(r_out, dtype=float)
     out = np.zeros((f_grid.shape[0], r_out.size))
@@ -66,7 +66,7 @@ def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarra
     if near.any():
         t = (r_out[near] / grid.r[0])[None, :]
         out[:, near] = (1.0 - t) * f0[:, None] + t * f_grid[:, :1]
-    return np.maximum(out, 0.0)
+    return np.maximum(out, 0.0) if clamp else out
 
 
 def cumulative_energy(f_grid: np.ndarray, grid: LogGrid, f0: np.ndarray) -> np.ndarray:

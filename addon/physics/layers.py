@@ -21,7 +21,33 @@ from ..errors import InputError
 from .fresnel import boundary_factor
 
 
+#: Physical ranges of every layer and stack value (stack files, presets, the API); README "Stack files".
+#: Outside them a model's numerics are not tested, so the value is refused with its name and range.
+LIMITS: dict[str, tuple[float, float]] = {
+    "sigma_a": (0.0, 1e4),  # 1/mm
+    "sigma_s": (0.0, 1e5),  # 1/mm
+    "sigma_s_reduced": (0.0, 1e5),  # 1/mm
+    "g": (0.0, 0.95),  # Henyey–Greenstein anisotropy (the skin flag's range)
+    "thickness_mm": (1e-9, 1e5),  # mm, or inf for the last layer
+    "eta": (1.0, 2.0),  # absolute refractive index (the skin flag's range); also outside_eta, below_eta
+}
+
+
+def check_range(value: float, name: str, where: str | None, limits: str | None = None) -> float:
+    """``value`` as a float inside LIMITS[limits or name] (InputError naming the field, the value and the range)."""
+    lo, hi = LIMITS[limits or name]
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(f"'{name}' must be a number, got {value!r}", where=where)
+    v = float(value)
+    if not (lo <= v <= hi):
+        raise InputError(f"'{name}' must be in [{lo:g}, {hi:g}], got {value!r}", where=where)
+    return v
+
+
 def _as_channels(values, name: str, where: str, channels: int | None) -> np.ndarray:
+    items = values if isinstance(values, (list, tuple)) else [values] if not isinstance(values, np.ndarray) else []
+    if any(isinstance(x, bool) for x in items):
+        raise InputError(f"'{name}' must be numbers, not booleans (got {values!r})", where=where)
     try:
         arr = np.atleast_1d(np.asarray(values, dtype=float))
     except (TypeError, ValueError):
@@ -34,6 +60,9 @@ def _as_channels(values, name: str, where: str, channels: int | None) -> np.ndar
         raise InputError(f"'{name}' must be finite (got {values!r})", where=where)
     if np.any(arr < 0):
         raise InputError(f"'{name}' must be >= 0 (got {values!r})", where=where)
+    lo, hi = LIMITS.get(name, (-np.inf, np.inf))
+    if np.any(arr < lo) or np.any(arr > hi):
+        raise InputError(f"'{name}' must be in [{lo:g}, {hi:g}] (got {values!r})", where=where)
     return arr
 
 
@@ -88,14 +117,11 @@ class Layer:
             ssr = _as_channels(sigma_s_reduced, "sigma_s_reduced", where, sa.size)
         elif sigma_s is not None and g is not None:
             ss = _as_channels(sigma_s, "sigma_s", where, sa.size)
-            try:
-                gg = np.atleast_1d(np.asarray(g, dtype=float))
-            except (TypeError, ValueError):
-                raise InputError(f"'g' must be a number or list of numbers, got {g!r}", where=where) from None
+            gg = _as_channels(g, "g", where, None)
             if gg.size == 1:
                 gg = np.full(sa.size, float(gg[0]))
-            if gg.size != sa.size or not np.all(np.isfinite(gg)) or np.any(np.abs(gg) >= 1):
-                raise InputError(f"'g' must have one value per channel in (-1, 1), got {g!r}", where=where)
+            if gg.size != sa.size:
+                raise InputError(f"'g' must have one value per channel, got {g!r}", where=where)
             ssr = ss * (1.0 - gg)
         else:
             raise InputError("needs 'sigma_s_reduced', or 'sigma_s' together with 'g'", where=where)
@@ -105,14 +131,17 @@ class Layer:
             d = float(thickness_mm)
         except (TypeError, ValueError):
             raise InputError(f"'thickness_mm' must be a number or inf, got {thickness_mm!r}", where=where) from None
-        if math.isnan(d) or d <= 0:
+        if isinstance(thickness_mm, bool) or math.isnan(d) or d <= 0:
             raise InputError(f"'thickness_mm' must be > 0 (got {thickness_mm!r})", where=where)
+        if not math.isinf(d):
+            check_range(d, "thickness_mm", where)
         try:
             n = float(eta)
         except (TypeError, ValueError):
             raise InputError(f"'eta' must be a number, got {eta!r}", where=where) from None
         if not math.isfinite(n) or n <= 0:
             raise InputError(f"'eta' must be finite and > 0 (got {eta!r})", where=where)
+        check_range(eta, "eta", where)
         return Layer(sa, ssr, d, n, name, gg)
 
     @property
@@ -179,8 +208,9 @@ class Stack:
                 )
         for key in ("outside_eta", "below_eta"):
             v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"'{key}' must be finite and > 0 (got {v!r})")
+            check_range(v, key, None, "eta")
         if not self.channels:
             if self.wavelengths_nm is not None:
                 labels = tuple(f"{w:g}nm" for w in self.wavelengths_nm)

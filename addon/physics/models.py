@@ -39,6 +39,7 @@ class Supports:
 
     one_index: bool = False  # needs one refractive index for all layers
     same_medium_below: bool = False  # a finite stack needs the same medium above and below (adding-doubling)
+    denser_than_outside: bool = False  # needs η ≥ the medium above (iadpython does not converge below 1)
     one_semi_infinite_layer: bool = False  # describes one semi-infinite layer only (the dipole)
     anisotropy: bool = False  # uses the phase function's g (else only σs′ = σs (1 − g))
 
@@ -99,6 +100,8 @@ class ProfileModel:
         if self.supports.same_medium_below and not stack.layers[-1].is_semi_infinite \
                 and stack.below_eta != stack.outside_eta:
             return "needs the same medium above and below a finite stack"
+        if self.supports.denser_than_outside and any(layer.eta < stack.outside_eta for layer in stack.layers):
+            return "needs layers at least as dense as the medium above (eta >= outside_eta)"
         return None
 
 
@@ -161,7 +164,7 @@ class _AddingDoublingTotals:
 class MultipoleAD(_AddingDoublingTotals, Multipole):
     name = "multipole-ad"
     summary = "multipole shapes rescaled to the exact adding-doubling totals"
-    supports = Supports(one_index=True, same_medium_below=True, anisotropy=True)
+    supports = Supports(one_index=True, same_medium_below=True, denser_than_outside=True, anisotropy=True)
     fallback = "multipole"
 
     def exact_totals(self, stack):
@@ -197,7 +200,7 @@ class BeamDiffusion(ProfileModel):
 class BeamDiffusionAD(_AddingDoublingTotals, BeamDiffusion):
     name = "pbd-ad"
     summary = "pbd with the exact adding-doubling total, the difference placed in the near field"
-    supports = Supports(one_index=True, same_medium_below=True, anisotropy=True)
+    supports = Supports(one_index=True, same_medium_below=True, denser_than_outside=True, anisotropy=True)
     fallback = "pbd"
 
     def clear_caches(self):
@@ -215,15 +218,15 @@ class Transport(ProfileModel):
     def spectra(self, stack, k, combine, tolerance):
         from .transport import transport_spectra
 
-        R, T, coll = transport_spectra(stack, k, tolerance)
-        return StackSpectra(R, T, np.zeros_like(R), np.zeros_like(T), coll)
+        R, T, coll, r_coll = transport_spectra(stack, k, tolerance)
+        return StackSpectra(R, T, np.zeros_like(R), np.zeros_like(T), coll, r_coll)
 
     def totals(self, stack, combine="aware", tolerance=DEFAULT_TOLERANCE):
         from .transport import single_scattering_totals as ss_totals
         from .transport import transport_spectra
 
-        ms, tt, coll = transport_spectra(stack, np.array([0.0]), tolerance)
-        R = ms[:, 0] + ss_totals(stack, tolerance)
+        ms, tt, coll, r_coll = transport_spectra(stack, np.array([0.0]), tolerance)
+        R = ms[:, 0] + ss_totals(stack, tolerance) + r_coll
         T = tt[:, 0] + coll
         return R * energy_guard(R, T), T
 

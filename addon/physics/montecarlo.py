@@ -262,6 +262,8 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
     kernel = _kernel()
     if not (isinstance(photons, int) and photons >= batches):
         raise InputError(f"photons must be an integer >= {batches}, got {photons!r}", where="--photons")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
+        raise InputError(f"seed must be an integer in [0, 2^62), got {seed!r}", where="--seed")
     t0 = time.perf_counter()
     r = np.asarray(r_mm, dtype=float)
     inner, outer = bin_edges(r)

@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.integrate import trapezoid
 
 from ..errors import InputError
 from .beam_stack import energy_guard, smoothing_width
@@ -49,6 +50,16 @@ class Profile:
     timing_ms: float
     grid: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    #: (C,) the unscattered beam reflected by the bottom face (a δ at r = 0, in R_total, not in R(r))
+    R_collimated: np.ndarray | None = None
+    #: (C,) energy R(r) gains where the model's profile is negative and is reported as 0 (∫R = R_total
+    #: − R_collimated + R_clamped, within the tolerance)
+    R_clamped: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        zeros = np.zeros(len(self.channels))
+        self.R_collimated = zeros if self.R_collimated is None else np.asarray(self.R_collimated, float)
+        self.R_clamped = zeros.copy() if self.R_clamped is None else np.asarray(self.R_clamped, float)
 
     def to_json(self) -> dict:
         return {
@@ -59,6 +70,8 @@ class Profile:
             "R_total": self.R_total.tolist(),
             "T_total": self.T_total.tolist(),
             "T_collimated": self.T_collimated.tolist(),
+            "R_collimated": self.R_collimated.tolist(),
+            "R_clamped": self.R_clamped.tolist(),
             "model": self.model,
             "combine": self.combine,
             "tolerance": self.tolerance,
@@ -113,8 +126,10 @@ def plan_grid(stack: Stack, tolerance: float, smoothing_mm: float | None = None)
     return LogGrid.create(k_min, k_max, n)
 
 
-def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float) -> np.ndarray:
-    """r = 0 plus a geometric series from z_min/20 to where the energy left outside is below tolerance."""
+def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float,
+                  r_start: float | None = None) -> np.ndarray:
+    """r = 0 plus a geometric series from ``r_start`` (default z_min/20) to where the energy left outside is below
+    tolerance."""
     with np.errstate(over="ignore", invalid="ignore"):  # the grid's far end holds FFTLog wrap-around
         left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
     r_end = z_min
@@ -122,8 +137,26 @@ def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, toleranc
         idx = np.nonzero(left[c] > tolerance)[0]
         if idx.size:
             r_end = max(r_end, float(grid.r[min(idx[-1] + 1, grid.r.size - 1)]))
-    r_start = min(z_min / 20.0, r_end / 100.0)
+    r_start = min(z_min / 20.0 if r_start is None else r_start, r_end / 100.0)
     return np.concatenate([[0.0], np.geomspace(r_start, r_end, DEFAULT_RADII - 1)])
+
+
+def near_field_start(ss_at_eps: np.ndarray, R_total: np.ndarray, eps: float, tolerance: float) -> float:
+    """First radius (mm) of a surface-source model's default grid: R_ss ≈ a/r near the entry point (a = ε R_ss(ε)),
+    so the disk inside r₁ holds ≈ 2πa r₁ of which the trapezoid from r = 0 keeps half; r₁ is chosen so the half it
+    loses, πa r₁, is below ``tolerance`` of R_total (between ε/1000 and ε)."""
+    a = eps * np.maximum(ss_at_eps, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(a > 0, tolerance * R_total / (np.pi * a), eps)
+    return float(np.clip(np.min(r1), 1e-3 * eps, eps))
+
+
+def disk_energy(f: np.ndarray, r_mm: np.ndarray) -> np.ndarray:
+    """∫ f 2πr dr over the radii (C,), trapezoid in r after sorting them (as a user integrates the profile)."""
+    if r_mm.size < 2:
+        return np.zeros(f.shape[0])
+    order = np.argsort(r_mm)
+    return trapezoid(f[:, order] * 2.0 * np.pi * r_mm[order][None, :], r_mm[order], axis=-1)
 
 
 def _check_r(r_mm) -> np.ndarray:
@@ -181,29 +214,44 @@ def compute_profile(
     if beam:
         both = m.spectra(stack, np.concatenate([[0.0], grid.k]), combine, tolerance)
         blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
-        totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated)
+        totals = StackSpectra(*(x[:, :1] for x in (both.R_down, both.T_down, both.R_up, both.T_up)), both.T_collimated,
+                              both.R_collimated)
         spec = StackSpectra(*(x[:, 1:] * blur for x in (both.R_down, both.T_down, both.R_up, both.T_up)),
                             both.T_collimated)
     else:
         totals = m.spectra(stack, np.array([0.0]), combine, tolerance)
         spec = m.spectra(stack, grid.k, combine, tolerance)
     R_total = totals.R_down[:, 0]
+    R_coll = np.zeros_like(R_total) if totals.R_collimated is None else np.asarray(totals.R_collimated, float)
     T_coll = totals.T_collimated
     T_total = totals.T_down[:, 0] + T_coll
     R_grid = inverse_hankel(spec.R_down, grid)
     T_grid = inverse_hankel(spec.T_down, grid)
     R0 = value_at_origin(spec.R_down, grid)
     T0 = value_at_origin(spec.T_down, grid)
+    f = np.ones_like(R_total)
+    notes: list[str] = []
     if beam:  # exact single scattering of the top layer, in r
         ss = m.single_scattering(stack, grid.r, tolerance)
-        R_grid = R_grid + ss
+        at_eps = lambda rows: np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in rows])  # noqa: E731
         # sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
-        R0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in R_grid])
-        T0 = np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in T_grid])
+        R0_ms, R0 = at_eps(R_grid), at_eps(R_grid + ss)
+        R_ms_grid, R_grid = R_grid, R_grid + ss
+        T0 = at_eps(T_grid)
         ss_total = m.single_scattering_totals(stack, tolerance)
-        R_total = R_total + ss_total
+        bad = R_total + ss_total < 0  # diffusion's near-field κ correction larger than its reflectance
+        if bad.any():
+            R_ms_grid, R0_ms, R_total = R_ms_grid.copy(), R0_ms.copy(), R_total.copy()
+            R_ms_grid[bad], R0_ms[bad], R_total[bad] = 0.0, 0.0, 0.0
+            R_grid, R0 = R_ms_grid + ss, R0_ms + at_eps(ss)
+            notes.append(f"the {model} diffuse reflectance is negative in {int(bad.sum())} channel(s) (diffusion fails "
+                         "in these layers): reported as single scattering only")
+        R_total = R_total + ss_total + R_coll
         f = energy_guard(R_total, T_total)
-        R_grid, R0, R_total = R_grid * f[:, None], R0 * f, R_total * f
+        if np.any(f < 1.0):
+            notes.append(f"the {model} R + T exceeded 1 in {int(np.sum(f < 1.0))} channel(s): R scaled down to 1 - T "
+                         f"(by up to {100 * (1 - float(f.min())):.2g} %)")
+        R_grid, R0, R_total, R_coll = R_grid * f[:, None], R0 * f, R_total * f, R_coll * f
     exact = m.exact_totals(stack)
     if exact is not None:  # shapes kept, totals made exact (multipole-ad)
         R_ad, T_ad = exact
@@ -215,19 +263,32 @@ def compute_profile(
         T_total = T_coll + t_diff * s_t
     if r_req is None:
         z_min, _ = _length_scales(stack)
+        r_start = None
         if beam:  # sources reach the surface: resolve the near field down to the smoothing width
             z_min = min(z_min, 20.0 * eps)
+            r_start = near_field_start(at_eps(ss) * f, R_total, eps, tolerance)
         energy = cumulative_energy(R_grid, grid, R0) + cumulative_energy(T_grid, grid, T0)
         if beam:  # add the single scattering inside the first grid radius (R_ss ∝ 1/r there)
             energy = energy + (ss_total * f - cumulative_energy(ss, grid, ss[:, 0])[:, -1] * f)[:, None]
-        r_req = default_radii(energy, grid, R_total + T_total - T_coll, tolerance, z_min)
+        r_req = default_radii(energy, grid, R_total + T_total - T_coll - R_coll, tolerance, z_min, r_start)
     R = m.direct_profile(stack, r_req)
     if R is not None:
         T = np.zeros_like(R)
-    else:
-        R = resample(R_grid, R0, grid, r_req)
+    elif beam:  # the diffuse part from the transform, the single scattering exactly at every radius
+        R = resample(R_ms_grid * f[:, None], R0_ms * f, grid, r_req, clamp=False) \
+            + m.single_scattering(stack, np.where(r_req > 0, r_req, eps), tolerance) * f[:, None]
         T = resample(T_grid, T0, grid, r_req)
-    warnings = []
+    else:
+        R = resample(R_grid, R0, grid, r_req, clamp=False)
+        T = resample(T_grid, T0, grid, r_req)
+    R_clamped = disk_energy(np.maximum(-R, 0.0), r_req)  # what reporting negative values as 0 adds
+    R = np.maximum(R, 0.0)
+    warnings = notes
+    if np.any(R_clamped > tolerance * np.maximum(R_total, 1e-300) + 1e-9):
+        c = int(np.argmax(R_clamped / np.maximum(R_total, 1e-300)))
+        warnings.append(f"R(r) of the {model} model is negative at some radii (up to r = {r_req[-1]:.3g} mm) and is "
+                        f"reported as 0 there: the profile integrates to R_total + R_clamped ({R_clamped[c]:.3g} "
+                        f"in channel {stack.channels[c]}, R_total {R_total[c]:.3g})")
     for i, layer in enumerate(stack.layers):
         if not layer.is_semi_infinite and m.stacks_layers:
             thin = layer.thickness_mm * layer.sigma_t_reduced < 1.25
@@ -246,6 +307,8 @@ def compute_profile(
         R_total=R_total,
         T_total=T_total,
         T_collimated=T_coll,
+        R_collimated=R_coll,
+        R_clamped=R_clamped,
         model=model,
         combine=combine,
         tolerance=float(tolerance),

@@ -101,3 +101,23 @@ def load_stack(path: str | Path) -> Stack:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
     return stack_from_dict(data, where=str(p))
+
+
+def stack_to_dict(stack: Stack) -> dict:
+    """The stack-file table of a stack (σs and g where the layer has g, else σs′): :func:`stack_from_dict`'s inverse."""
+    layers = []
+    for layer in stack.layers:
+        row = {"name": layer.name, "thickness_mm": "inf" if layer.is_semi_infinite else layer.thickness_mm,
+               "eta": layer.eta, "sigma_a": layer.sigma_a.tolist()}
+        if layer.g is None:
+            row["sigma_s_reduced"] = layer.sigma_s_reduced.tolist()
+        else:
+            row["sigma_s"] = (layer.sigma_s_reduced / (1.0 - layer.g)).tolist()
+            row["g"] = layer.g.tolist()
+        layers.append(row)
+    out = {"outside_eta": stack.outside_eta, "below_eta": stack.below_eta, "layers": layers}
+    if stack.wavelengths_nm is not None:
+        out["wavelengths_nm"] = list(stack.wavelengths_nm)
+    elif stack.channels:
+        out["channels"] = list(stack.channels)
+    return out

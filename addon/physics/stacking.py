@@ -23,13 +23,15 @@ COMBINE_MODES = ("aware", "symmetric")
 
 @dataclass
 class StackSpectra:
-    """R̂, T̂ for both directions (C, N) plus the collimated (k → ∞) part of T̂ (C,)."""
+    """R̂, T̂ for both directions (C, N) plus the collimated (k → ∞) part of T̂ (C,), and of the top-lit R̂ where
+    a model has one (the unscattered beam reflected by the bottom face: a δ at r = 0, not in ``R_down``)."""
 
     R_down: np.ndarray
     T_down: np.ndarray
     R_up: np.ndarray
     T_up: np.ndarray
     T_collimated: np.ndarray
+    R_collimated: np.ndarray | None = None
 
 
 def add_layer(top: StackSpectra, bottom: StackSpectra, combine: str = "aware") -> StackSpectra:

@@ -349,13 +349,15 @@ def _add(a: Interior, b: Interior) -> Interior:
 
 
 def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
-                          ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k)) of channel c, per unit flux entering the top.
+                          ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
+    """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top.
 
     R̂_ms excludes the top layer's δ-M single scattering R̂_ss (returned for tests);
     T̂ is diffuse and includes the δ-M forward peak that left the beam. The beam
-    bounces between the faces (Fresnel at normal incidence); what it leaves
-    through the top after such a bounce is part of R̂ (a δ at r = 0).
+    bounces between the faces (Fresnel at normal incidence); the truly unscattered
+    part of what leaves the top after such a bounce is ``R_collimated`` (a δ at
+    r = 0, like T_collimated, and not in R̂_ms); the δ-M forward peak's share of
+    it is near-axis diffuse light and stays in R̂_ms.
     """
     eta_top, eta_bot = stack.boundary_etas(0)[0], stack.boundary_etas(len(stack.layers) - 1)[1]
     q = quadrature(n_mu, n_phi, round(critical_cosine(eta_top), 12))
@@ -402,22 +404,24 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     R_hat = U @ out_t + (1.0 - F_t0) * e * beam_up
     T_hat = D @ out_b
     R_ss = (ss @ leave_t).real
-    coll = 0.0
+    coll = r_coll = 0.0
     if not semi:  # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
-        e_true = e / _beam_ratio(stack, c, order)
-        coll = (1.0 - F_b0) * e_true / (1.0 - F_t0 * F_b0 * e_true * e_true)
+        e_true = e * math.exp(-_beam_log_ratio(stack, c, order))  # underflows to 0, never overflows
+        bounce = 1.0 / (1.0 - F_t0 * F_b0 * e_true * e_true)
+        coll = (1.0 - F_b0) * e_true * bounce
+        r_coll = (1.0 - F_t0) * F_b0 * e_true * e_true * bounce
         T_hat = T_hat + ((1.0 - F_b0) * e * beam_down - coll)
-    return R_hat - R_ss, T_hat, float(coll), R_ss
+    return R_hat - R_ss - r_coll, T_hat, float(coll), R_ss, float(r_coll)
 
 
-def _beam_ratio(stack: Stack, c: int, order: int) -> float:
-    """e^{−Σ σt* d} / e^{−Σ σt d}: how much more the δ-M beam keeps than the true unscattered beam."""
+def _beam_log_ratio(stack: Stack, c: int, order: int) -> float:
+    """ln(e^{−Σ σt* d} / e^{−Σ σt d}): how much more the δ-M beam keeps than the true unscattered beam."""
     log = 0.0
     for layer in stack.layers:
         _, sigma_s, g = layer.scattering(c)
         f, _ = delta_m(g, order)
         log += f * sigma_s * layer.thickness_mm
-    return math.exp(log)
+    return log
 
 
 def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]:
@@ -429,8 +433,8 @@ def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]
 def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int):
     stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
                   outside_eta, below_eta)
-    ms, T, coll, _ = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
-    return ms, T, coll
+    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
+    return ms, T, coll, r_coll
 
 
 def coarse_frequencies(stack: Stack, k_max: float, per_decade: int) -> np.ndarray:
@@ -467,8 +471,9 @@ def max_anisotropy(stack: Stack) -> float:
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
 
 
-def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(R̂_ms, T̂) on ``k`` (C, K) and T_collimated (C,); k[0] must be 0.
+def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R̂_ms, T̂) on ``k`` (C, K), T_collimated and R_collimated (C,); k[0] must be 0.
 
     The transport is solved on :func:`coarse_frequencies` and interpolated
     (cubic spline in ln k; ∝ k² below the first frequency, where the spectra
@@ -488,11 +493,12 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> t
     else:
         kc = coarse_frequencies(stack, float(k[-1]), per_decade)
     C = stack.n_channels
-    R, T, coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C)
+    R, T, coll, r_coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C), np.zeros(C)
     low = k < kc[min(1, kc.size - 1)]
     for c in range(C):
         key = tuple(_layer_key(layer, c) for layer in stack.layers)
-        ms, tt, coll[c] = _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu, n_phi)
+        ms, tt, coll[c], r_coll[c] = _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu,
+                                                     n_phi)
         if kc.size == 1:
             R[c], T[c] = ms[0], tt[0]
             continue
@@ -500,7 +506,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4) -> t
             spline = CubicSpline(np.log(kc[1:]), f[1:])
             out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
-    return R, T, coll
+    return R, T, coll, r_coll
 
 
 def _top_single_scattering(stack: Stack, c: int, tolerance: float) -> tuple[float, ...]:

@@ -81,9 +81,21 @@ def dermis_absorption(p: SkinParameters, wavelength_nm) -> np.ndarray:
     return p.hemoglobin * blood + (1 - p.hemoglobin) * chrom.baseline(wavelength_nm)
 
 
+#: Wavelengths the skin spectra are defined for (nm): inside Prahl's hemoglobin table (250–1000 nm), from the
+#: near UV where the melanin power laws are still fits of measurements.
+WAVELENGTH_RANGE_NM = (300.0, 1000.0)
+
+
 def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0) -> Stack:
-    """Epidermis over dermis, one channel per wavelength (nm)."""
-    lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
+    """Epidermis over dermis, one channel per wavelength (nm, within :data:`WAVELENGTH_RANGE_NM`)."""
+    try:
+        lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
+    except (TypeError, ValueError):
+        raise InputError(f"must be numbers, got {wavelengths_nm!r}", where="wavelengths_nm") from None
+    lo, hi = WAVELENGTH_RANGE_NM
+    if lam.ndim != 1 or lam.size == 0 or not np.all(np.isfinite(lam)) or lam.min() < lo or lam.max() > hi:
+        raise InputError(f"skin spectra cover {lo:g}–{hi:g} nm (the hemoglobin table and the melanin fits), "
+                         f"got {wavelengths_nm!r}", where="wavelengths_nm")
     s_epi = chrom.epidermis_scattering(lam)
     g = np.full(lam.size, p.anisotropy)
     epi = Layer.create(epidermis_absorption(p, lam), sigma_s=s_epi / (1 - g), g=g, thickness_mm=p.epidermis_mm,

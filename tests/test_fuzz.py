@@ -1,0 +1,196 @@
+"""Property-based robustness (Hypothesis): every valid stack gets an answer or a clear refusal from every model,
+within a time bound, finite, non-negative and with R + T ≤ 1; every malformed input is refused with one line
+naming the field. Bounded in examples so CI stays fast; a failure prints Hypothesis' seed and reproduction blob.
+The long run is ``scripts/fuzz.py`` (README "Robustness"). Failures found so far are kept as explicit examples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from multilayer_skin.addon.cli import main
+from multilayer_skin.addon.errors import InputError
+from multilayer_skin.addon.physics.layers import LIMITS, Layer, Stack
+from multilayer_skin.addon.physics.models import MODELS, get_model
+from multilayer_skin.addon.physics.stackfile import stack_from_dict, stack_to_dict
+from multilayer_skin.addon.studies.robustness import RANGES, run_case, violations
+
+#: time bound per case (s): the fast models answer in milliseconds, the slowest transport case seen took 6 s
+SECONDS = {"multipole": 10, "dipole": 10, "multipole-ad": 10, "pbd": 20, "pbd-ad": 20, "transport": 60}
+EXAMPLES = {"multipole": 60, "dipole": 40, "multipole-ad": 40, "pbd": 25, "pbd-ad": 25, "transport": 10}
+FUZZ = settings(deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+def log_uniform(lo: float, hi: float):
+    return st.floats(math.log10(lo), math.log10(hi)).map(lambda x: 10.0 ** x)
+
+
+@st.composite
+def layer_rows(draw, last: bool):
+    d = math.inf if last and draw(st.booleans()) else draw(log_uniform(*RANGES["thickness_mm"]))
+    return (draw(log_uniform(*RANGES["sigma_a"])), draw(log_uniform(*RANGES["sigma_s"])),
+            draw(st.floats(*RANGES["g"])), d, draw(st.floats(*RANGES["eta"])))
+
+
+@st.composite
+def stacks(draw):
+    n = draw(st.integers(1, 3))
+    rows = [draw(layer_rows(i == n - 1)) for i in range(n)]
+    if draw(st.booleans()):  # half the stacks share one index (what the one-index models need)
+        rows = [(*r[:4], rows[0][4]) for r in rows]
+    return (tuple(rows), draw(st.floats(*RANGES["outside_eta"])), draw(st.floats(*RANGES["below_eta"])))
+
+
+def build(case) -> Stack:
+    rows, above, below = case
+    return Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta, name=f"layer{i + 1}")
+                       for i, (sa, ss, g, d, eta) in enumerate(rows)), above, below)
+
+
+#: failures found by the fuzz runs (issue #19), kept as regression cases
+REGRESSIONS = [
+    # adding-doubling never converged with the layer less dense than the medium above (hang > 120 s)
+    (((0.1, 10.0, 0.5, math.inf, 1.002),), 1.381, 1.0),
+    # pbd: a δ-Eddington shift longer than the next (thin) layer put sources below it → NaN in the spline
+    (((6.8634828318730425e-06, 36.957841433910424, 0.18972259931322488, 0.003579475837239404, 1.4253172833560952),
+      (1.9477556072718525e-06, 0.2020728628253221, 0.16586235994070753, 0.02940581969264018, 1.4253172833560952),
+      (0.05591860422677743, 0.7866023299824999, 0.7316882452028074, 0.23849696597084313, 1.4253172833560952)),
+     1.2845314791348268, 1.1598477066713782),
+    # transport: OverflowError in the δ-M beam ratio of a thick forward-scattering layer
+    (((0.01, 100.0, 0.9, 30.0, 1.4),), 1.0, 1.0),
+    # pbd: negative diffuse reflectance (κ correction larger than the diffusion reflectance)
+    (((2.036396769794807e-06, 0.0036789699940005553, 0.5512971131337934, 0.029806947601991467, 1.064),
+      (19.5638928756329, 42.60866471222348, 0.4274885748094572, 0.014716898452823307, 1.609),
+      (5.724675671851839e-06, 1690.5720565175493, 0.012716035955203752, 0.0005870803366818624, 1.421)),
+     1.418, 1.447),
+]
+
+
+def check_answer(model: str, case) -> None:
+    stack = build(case)
+    out = run_case(stack, model, SECONDS[model])
+    assert out.kind != "timeout", f"{model}: no answer within {SECONDS[model]} s"
+    assert out.kind != "crash", f"{model}: {out.detail}"
+    if out.kind == "refused":
+        assert "\n" not in out.detail and out.detail.strip(), out.detail
+        return
+    bad = [v for v in out.detail.split("; ") if v and not v.startswith("∫R")]  # energy balance: see test below
+    assert not bad, f"{model}: {bad}"
+
+
+def _model_test(model: str):
+    @settings(FUZZ, max_examples=EXAMPLES[model])
+    @given(case=stacks())
+    def run(case):
+        if get_model(model).supports.one_semi_infinite_layer:
+            rows, above, below = case
+            case = ((rows[0][:3] + (math.inf, rows[0][4]),), above, below)
+        check_answer(model, case)
+
+    for reg in REGRESSIONS:
+        run = example(case=reg)(run)
+    return run
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_valid_stack_gets_an_answer_or_a_clear_refusal(model):
+    _model_test(model)()
+
+
+@settings(FUZZ, max_examples=40)
+@given(case=stacks())
+def test_half_space_profiles_integrate_to_their_totals(case):
+    """One semi-infinite layer (no thin-layer blending, no interfaces inside): ∫R 2πr dr = R_total − R_collimated
+    + R_clamped within 3 % (+1e-6) for the dipole (closed form in r) and the multipole (inverse transform)."""
+    from multilayer_skin.addon.physics.profile import compute_profile
+    from multilayer_skin.addon.studies.robustness import reflected_energy
+
+    rows, above, below = case
+    stack = build(((rows[0][:3] + (math.inf, rows[0][4]),), above, below))
+    for model in ("dipole", "multipole"):
+        prof = compute_profile(stack, model=model)
+        got, want = reflected_energy(prof), prof.R_total - prof.R_collimated + prof.R_clamped
+        assert np.all(np.abs(got - want) <= 0.03 * prof.R_total + 1e-6), (model, got, want, prof.warnings)
+
+
+def test_violations_detects_broken_invariants():
+    """The checker itself: a profile that loses energy, goes negative or breaks R + T ≤ 1 is flagged."""
+    from multilayer_skin.addon.physics.profile import compute_profile
+
+    prof = compute_profile(build((((0.1, 10.0, 0.0, math.inf, 1.4),), 1.0, 1.0)))
+    assert violations(prof) == []
+    prof.R_total = prof.R_total * 1.2
+    assert "∫R 2πr dr != R_total" in violations(prof)
+    prof.T_total = np.ones_like(prof.T_total)
+    assert "R + T > 1" in violations(prof)
+    prof.R = -prof.R
+    assert violations(prof) == ["negative R"]
+
+
+# --------------------------------------------------------------------------- malformed input
+GOOD = stack_to_dict(build((((0.1, 10.0, 0.8, 0.25, 1.4), (0.02, 5.0, 0.8, math.inf, 1.4)), 1.0, 1.0)))
+BAD_VALUES = st.one_of(st.booleans(), st.none(), st.text(max_size=5), st.just(float("nan")), st.just(float("inf")),
+                       st.just(-1.0), st.just(1e300), st.just(-1e-300), st.lists(st.booleans(), min_size=1, max_size=2),
+                       st.just([1.0, 2.0, 3.0]), st.dictionaries(st.text(max_size=3), st.integers(), max_size=1))
+LAYER_FIELDS = ["thickness_mm", "eta", "sigma_a", "sigma_s", "g", "name", "bogus"]
+
+
+@settings(FUZZ, max_examples=150)
+@given(where=st.sampled_from(["outside_eta", "below_eta", "channels", "layers"] + LAYER_FIELDS),
+       value=BAD_VALUES, layer=st.integers(0, 1))
+def test_malformed_stack_values_are_refused_with_the_field(where, value, layer):
+    import copy
+
+    data = copy.deepcopy(GOOD)
+    if where in LAYER_FIELDS:
+        data["layers"][layer][where] = value
+    else:
+        data[where] = value
+    try:
+        stack = stack_from_dict(data, where="stack.toml")
+    except InputError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and msg.startswith("stack.toml")
+        return
+    # accepted: then every value is a valid, in-range one (e.g. a name, or a semi-infinite last layer)
+    for lay in stack.layers:
+        assert LIMITS["eta"][0] <= lay.eta <= LIMITS["eta"][1]
+        assert math.isinf(lay.thickness_mm) or LIMITS["thickness_mm"][0] <= lay.thickness_mm <= LIMITS["thickness_mm"][1]
+        assert np.all(np.isfinite(lay.sigma_a)) and np.all(lay.sigma_a >= 0)
+        assert lay.g is None or np.all((lay.g >= 0) & (lay.g <= LIMITS["g"][1]))
+    assert LIMITS["eta"][0] <= stack.outside_eta <= LIMITS["eta"][1]
+
+
+FLAG_VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "1e300", "", "abc", "true", "0", "-0.0", "3,4"]),
+                        st.floats(allow_nan=True, allow_infinity=True).map(repr))
+
+
+@settings(FUZZ, max_examples=60)
+@given(command=st.sampled_from(["profile", "bake", "coefficients", "reference"]),
+       flag=st.sampled_from(["--melanin", "--hemoglobin", "--oxygenation", "--epidermis-mm", "--eta", "--anisotropy",
+                             "--melanin-blend", "--dermis-mm", "--tolerance", "--r-mm", "--wavelengths-nm",
+                             "--blender-version", "--max-lobes", "--photons", "--seed", "--spectral-step"]),
+       value=FLAG_VALUES)
+def test_bad_flag_values_exit_2_with_one_line(command, flag, value, capsys):
+    argv = [command, "--preset", "fitzpatrick_iii", flag, value, "--json"] + (["--model", "multipole"] if command == "bake" else [])
+    if command == "reference" and flag != "--photons":
+        argv += ["--photons", "200"]
+    if command == "reference" and flag == "--r-mm":
+        return  # any positive radii are valid bins
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse: unknown flag for this command, or a type error
+        code = exc.code
+    out, err = capsys.readouterr()
+    if code == 0:  # a valid value: the output is one JSON object
+        assert out.strip().startswith("{") and not err.strip().count("\n")
+        return
+    assert code == 2, (argv, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "error" in lines[0], err
+    assert out == ""
