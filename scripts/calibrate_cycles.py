@@ -63,7 +63,7 @@ def main() -> int:
         "blender_version": bpy.app.version_string,
         "measured": datetime.date.today().isoformat(),
         "recipe": "radial CDF: sun (strength pi) through an annulus occluder, 4x4 px orthographic camera on the axis "
-                  "(blender.md section 2); SSS node, radius 1, scale 1",
+                  "(blender.md section 2); SSS node, radius 1, scale 1; world Background black (no ambient light)",
         "ior": IOR,
         "entry_roughness_alpha": ROUGHNESS,
         "anisotropy": 0.0,

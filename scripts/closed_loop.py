@@ -15,6 +15,7 @@ import sys
 import numpy as np
 
 RADII = [0.1, 0.3, 1.0, 3.0]
+TOTAL_MM = 20.0  # C(20 mm) holds ≥ 99 % of every preset's energy: the rendered total
 
 
 def main() -> int:
@@ -36,23 +37,29 @@ def main() -> int:
         t = res.target
         cdf = profile_cdf(t)
         with stdout_to_stderr():  # Blender logs each render to fd 1
-            measured, noise = measure_baked_cdf(res.to_json(), RADII)
+            measured, noise = measure_baked_cdf(res.to_json(), RADII + [TOTAL_MM])
+        total, measured, noise = measured[:, -1], measured[:, :-1], noise[:, :-1]
+        total_err = total / np.array(res.cycles_R_total) - 1
         want = np.array([np.interp(RADII, t.r_mm, cdf[c]) for c in range(3)])
         err = np.max(np.abs(measured - want), axis=1) / t.R_total
         rows.append({"preset": name, "method": res.method, "lobes": len(res.lobes),
                      "fit_error": [e["max_cdf_error"] for e in res.fit_error], "cycles_vs_target": err.tolist(),
-                     "noise": (noise.max(axis=1) / t.R_total).tolist()})
+                     "noise": (noise.max(axis=1) / t.R_total).tolist(), "cycles_R_total": res.cycles_R_total,
+                     "rendered_total": total.tolist(), "total_error": total_err.tolist()})
         print(f"{name}: {res.method}, {len(res.lobes)} lobe(s), fit error "
               + "/".join(f"{e['max_cdf_error']:.3f}" for e in res.fit_error) + ", measured Cycles vs target "
-              + "/".join(f"{x:.3f}" for x in err), file=sys.stderr, flush=True)
+              + "/".join(f"{x:.3f}" for x in err) + ", rendered total vs stated "
+              + "/".join(f"{100 * x:+.1f} %" for x in total_err), file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(rows))
     else:
-        print("| preset | method | lobes | fit error R/G/B (max CDF) | measured Cycles vs target R/G/B |")
-        print("|---|---|---|---|---|")
+        print("| preset | method | lobes | fit error R/G/B (max CDF) | measured Cycles vs target R/G/B "
+              "| rendered total vs stated R/G/B |")
+        print("|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['preset']} | {r['method']} | {r['lobes']} | " + " / ".join(f"{x:.3f}" for x in r["fit_error"])
-                  + " | " + " / ".join(f"{x:.3f}" for x in r["cycles_vs_target"]) + " |")
+                  + " | " + " / ".join(f"{x:.3f}" for x in r["cycles_vs_target"]) + " | "
+                  + " / ".join(f"{100 * x:+.1f} %" for x in r["total_error"]) + " |")
     return 0
 
 

@@ -154,3 +154,38 @@ def test_closed_loop_cycles_cdf(baked):
         want = np.interp(radii, target.r_mm, cdf[c])
         bound = baked.fit_error[c]["max_cdf_error"] * target.R_total[c] + 4 * noise[c] + 0.003
         assert np.all(np.abs(measured[c] - want) <= bound), (c, measured[c], want, bound)
+
+
+@pytest.mark.slow
+def test_closed_loop_cycles_total(baked):
+    """What Cycles renders in total (C at 20 mm, ≥ 99 % of the energy) is the bake's stated ``cycles_R_total``:
+    within 1.5 % + 4 × the render noise. A world that lit the slab (the Background node's 0.05 grey default,
+    issue #14) read 5 % above the table and biased every bake by as much."""
+    from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
+
+    measured, noise = measure_baked_cdf(baked.to_json(), [20.0], seeds=(3, 4), samples=1024)
+    claim = np.array(baked.cycles_R_total)
+    assert np.all(np.abs(measured[:, 0] - claim) <= 0.015 * claim + 4 * noise[:, 0]), (measured[:, 0], claim, noise)
+
+
+@pytest.mark.slow
+def test_measurement_world_emits_nothing(tmp_path):
+    """The measurement scene's world adds no light: a white diffuse plane with no lamp renders black."""
+    bpy = pytest.importorskip("bpy")
+    from multilayer_skin.addon.blender import cycles_harness as H
+
+    sc = H.reset_scene(samples=16)
+    bpy.ops.mesh.primitive_plane_add(size=10.0)
+    mat, out = H.empty_material("white")
+    bsdf = mat.node_tree.nodes.new("ShaderNodeBsdfDiffuse")
+    bsdf.inputs["Color"].default_value = (1, 1, 1, 1)
+    mat.node_tree.links.new(bsdf.outputs[0], out.inputs["Surface"])
+    bpy.context.object.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    cam.location = (0, 0, 5)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    sc.render.resolution_x = sc.render.resolution_y = 8
+    sc.render.filepath = str(tmp_path / "black.exr")
+    bpy.ops.render.render(write_still=True)
+    assert float(np.max(H.read_exr_mean(str(tmp_path / "black.exr")))) < 1e-6

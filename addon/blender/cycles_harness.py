@@ -48,10 +48,27 @@ def reset_scene(samples: int = 4096, seed: int = 0):
     sc.view_settings.view_transform = "Standard"
     sc.render.image_settings.file_format = "OPEN_EXR"
     sc.render.image_settings.color_depth = "32"
-    world = bpy.data.worlds.new("black")
-    world.color = (0, 0, 0)
-    sc.world = world
+    sc.world = uniform_world("black", (0.0, 0.0, 0.0))
     return sc
+
+
+def uniform_world(name: str, rgb, strength: float = 1.0):
+    """A world that emits ``rgb`` × ``strength`` everywhere, in every Blender version.
+
+    ``World.color`` is only the viewport colour where the world has a node tree (always in 5.x): the
+    Background node keeps its own default (0.05 grey, strength 1), which had lit every measurement with
+    ~5 % ambient light. Both are set here.
+    """
+    bpy = _bpy()
+    world = bpy.data.worlds.new(name)
+    world.color = tuple(rgb)
+    if getattr(world, "node_tree", None) is None and hasattr(world, "use_nodes"):
+        world.use_nodes = True  # 4.x: a node-less world would also render world.color, but keep one path
+    for node in world.node_tree.nodes:
+        if node.type == "BACKGROUND":
+            node.inputs["Color"].default_value = (*rgb, 1.0)
+            node.inputs["Strength"].default_value = strength
+    return world
 
 
 def _box(name: str, size: float, depth: float, offset: tuple[float, float]):

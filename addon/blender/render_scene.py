@@ -27,7 +27,7 @@ def _bpy():
 def build_scene(resolution=(320, 200), samples=32, seed=0):
     """Reset and build the default scene; returns the scene."""
     bpy = _bpy()
-    from .cycles_harness import reset_scene
+    from .cycles_harness import reset_scene, uniform_world
 
     sc = reset_scene(samples, seed)  # empty file, Cycles CPU, fixed seed, no denoise/adaptive
     cy = sc.cycles
@@ -41,7 +41,7 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     sc.render.film_transparent = True
     sc.unit_settings.scale_length = MM_PER_UNIT / 1000.0
     sc.view_settings.view_transform = "AgX"
-    sc.world.color = (0.02, 0.02, 0.025)
+    sc.world = uniform_world("ambient", (0.02, 0.02, 0.025))
     # head: Suzanne + subdivision
     mesh = bpy.data.meshes.new("HeadMesh")
     import bmesh
