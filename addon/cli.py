@@ -508,8 +508,81 @@ def _cmd_spectral_error(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- batch
+def _add_batch(sub) -> None:
+    p = sub.add_parser("batch", help="farm jobs: plan a manifest into tasks, run one task, merge the results")
+    actions = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    plan = actions.add_parser("plan", help="expand MANIFEST.toml into independent tasks in --out DIR")
+    plan.add_argument("manifest", metavar="MANIFEST.toml")
+    plan.add_argument("--out", required=True, metavar="DIR", help="plan directory (shared storage on a farm)")
+    plan.add_argument("--format", default="plan", help="plan (plan.json only) | openjd (+ template.json) | "
+                                                       "flamenco (+ flamenco_job.json and the job type)")
+    plan.add_argument("--command", default="multilayer-skin", help="the multilayer-skin command on the workers")
+    plan.add_argument("--json", action="store_true")
+    run = actions.add_parser("run-task", help="run one planned task (a finished one is skipped)")
+    run.add_argument("plan_dir", metavar="DIR")
+    run.add_argument("task_id", metavar="TASK_ID")
+    run.add_argument("--force", action="store_true", help="run even if the task finished before")
+    merge = actions.add_parser("merge", help="merge chunked Monte Carlo results and collect metrics into a report")
+    merge.add_argument("plan_dir", metavar="DIR")
+    merge.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_batch)
+
+
+def _cmd_batch(args) -> int:
+    from pathlib import Path
+
+    from .farm.manifest import load_manifest
+    from .farm.merge import merge_plan
+    from .farm.tasks import PLAN_FILE, run_task
+
+    if args.action == "run-task":
+        rec = run_task(args.plan_dir, args.task_id, main, args.force)
+        print(f"{rec['id']}: {rec['status']}", file=sys.stderr)
+        return 0
+    if args.action == "merge":
+        report = merge_plan(args.plan_dir)
+        _emit(report, args.json, lambda: f"merged {report['tasks']} tasks: {args.plan_dir}/report.md\n")
+        return 0
+    if args.format not in ("plan", "openjd", "flamenco"):
+        raise InputError(f"unknown format {args.format!r}; choose plan, openjd or flamenco", where="--format")
+    data, tasks = load_manifest(args.manifest)
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the plan directory ({exc.strerror})", where=f"--out {args.out}") from None
+    name = data.get("batch", {}).get("name", Path(args.manifest).stem)
+    plan = {"name": name, "manifest": str(Path(args.manifest).resolve()), "tasks": [t.to_json() for t in tasks]}
+    (out / PLAN_FILE).write_text(json.dumps(plan, indent=1))
+    written = [PLAN_FILE]
+    if args.format == "openjd":
+        from .farm.openjd import job_template
+
+        (out / "template.json").write_text(json.dumps(job_template(name, tasks, args.command),
+                                                          indent=1))
+        written.append("template.json")
+    elif args.format == "flamenco":
+        import shutil
+
+        job_type = Path(__file__).resolve().parent / "farm" / "flamenco" / "multilayer_skin_batch.js"
+        shutil.copyfile(job_type, out / job_type.name)
+        job = {"name": f"Multilayer Skin batch {name}", "type": "multilayer-skin-batch", "priority": 50,
+               "submitter_platform": "linux", "settings": {"plan_dir": str(out.resolve()),
+                                                           "task_ids": ",".join(t.id for t in tasks),
+                                                           "command": args.command}}
+        (out / "flamenco_job.json").write_text(json.dumps(job, indent=1))
+        written += [job_type.name, "flamenco_job.json"]
+    summary = {"plan_dir": str(out), "tasks": len(tasks), "written": written,
+               "kinds": {k: sum(t.kind == k for t in tasks) for k in sorted({t.kind for t in tasks})}}
+    _emit(summary, args.json, lambda: f"{len(tasks)} tasks ({', '.join(f'{v} {k}' for k, v in summary['kinds'].items())})"
+                                      f" in {out}: {', '.join(written)}\n")
+    return 0
+
+
 # --------------------------------------------------------------------------- main
-COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_render, _add_reference, _add_bench, _add_accuracy, _add_spectral_error]
+COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_render, _add_reference,
+                            _add_bench, _add_accuracy, _add_spectral_error, _add_batch]
 
 
 def build_parser() -> argparse.ArgumentParser:
