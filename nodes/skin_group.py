@@ -46,6 +46,17 @@ def ensure_interface(ng) -> None:
         ng.interface.new_socket(name="Shader", in_out="OUTPUT", socket_type="NodeSocketShader")
 
 
+def group_name(material) -> str:
+    """Each material owns its group, named after it: baking one material never rewrites another's skin."""
+    return f"{GROUP_NAME} ({material.name})"
+
+
+def other_users(ng, material) -> list[str]:
+    """Names of the other materials whose node trees use the group ``ng``."""
+    return [m.name for m in _bpy().data.materials if m != material and m.node_tree is not None
+            and any(n.bl_idname == "ShaderNodeGroup" and n.node_tree == ng for n in m.node_tree.nodes)]
+
+
 def find_group(material):
     """The node group this material's group node uses, if it was made by us."""
     if material is None or material.node_tree is None:
@@ -176,13 +187,17 @@ def build_group(bake: dict, lookups: dict | None = None, roughness: float = 0.4,
 
 
 def apply_to_material(material, bake: dict, lookups: dict | None = None, roughness: float = 0.4,
-                      mm_per_unit: float | None = None):
+                      mm_per_unit: float | None = None, notes: list[str] | None = None):
     """Create or update the group and its node in ``material``; returns the group node.
 
-    The first bake links the group to the Material Output's Surface; a re-bake leaves the wiring as the
-    user has it (it only updates the group's values).
+    The first bake links the group to the Material Output's Surface; a shader that was linked there stays in
+    the tree, unlinked, and ``notes`` says so. A re-bake leaves the wiring as the user has it (it only updates
+    the group's values). A new group is named after the material (:func:`group_name`).
     """
-    ng = build_group(bake, lookups, roughness, find_group(material))
+    existing = find_group(material)
+    ng = build_group(bake, lookups, roughness, existing)
+    if existing is None:
+        ng.name = group_name(material)
     nt = material.node_tree
     node = next((n for n in nt.nodes if n.bl_idname == "ShaderNodeGroup" and n.node_tree == ng), None)
     created = node is None
@@ -198,6 +213,11 @@ def apply_to_material(material, bake: dict, lookups: dict | None = None, roughne
     if out is None:
         out = nt.nodes.new("ShaderNodeOutputMaterial")
     if created or not out.inputs["Surface"].is_linked:
+        if out.inputs["Surface"].is_linked and notes is not None:
+            prev = out.inputs["Surface"].links[0].from_node
+            if prev != node:
+                notes.append(f"Material Output ▸ Surface was '{prev.name}'; it is now the Multilayer Skin group "
+                             f"('{prev.name}' is kept in the material, unlinked)")
         nt.links.new(node.outputs["Shader"], out.inputs["Surface"])
     return node
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..addon.blender.material_bake import bake_material
-from ..addon.blender.props import active_material, has_skin_material
+from ..addon.blender.props import active_material, poll_skin_material
 
 
 class MLS_OT_bake(bpy.types.Operator):
@@ -20,7 +20,7 @@ class MLS_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return has_skin_material(context)
+        return poll_skin_material(cls, context)
 
     def execute(self, context):
         mat = active_material(context)

@@ -8,7 +8,7 @@ import json
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
-from ..addon.blender.props import active_material, has_skin_material
+from ..addon.blender.props import active_material, poll_skin_material
 
 
 def profile_export(settings, path: str, fmt: str) -> dict:
@@ -49,7 +49,7 @@ class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return has_skin_material(context)
+        return poll_skin_material(cls, context)
 
     def execute(self, context):
         mat = active_material(context)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..addon.blender.props import active_material, has_skin_material
+from ..addon.blender.props import active_material, poll_skin_material
 from ..addon.errors import InputError
 
 SKIN_KEYS = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_mm", "eta", "anisotropy")
@@ -55,7 +55,7 @@ class MLS_OT_preset_apply(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return has_skin_material(context)
+        return poll_skin_material(cls, context)
 
     def execute(self, context):
         try:
@@ -79,7 +79,7 @@ class MLS_OT_preset_add(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return has_skin_material(context)
+        return poll_skin_material(cls, context)
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)

@@ -16,7 +16,7 @@ import tempfile
 
 import bpy
 
-from ..addon.blender.props import active_material, has_skin_material
+from ..addon.blender.props import active_material, poll_skin_material
 
 _PROGRESS = re.compile(r"\[(\d+)/(\d+)\] (.*)")
 
@@ -51,7 +51,7 @@ class MLS_OT_render_comparison(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return has_skin_material(context)
+        return poll_skin_material(cls, context)
 
     def execute(self, context):
         mat = active_material(context)

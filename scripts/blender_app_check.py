@@ -38,6 +38,7 @@ def step3():
         result["bake"] = {"method": rec["method"], "blender_version": rec["blender_version"], "lobes": rec["lobes"],
                           "fit_error": rec["fit_error"]}
         result["node_groups"] = [g.name for g in bpy.data.node_groups]
+        result["material"] = mat.name
         result["ok"] = True
     except Exception:
         result["error"] = traceback.format_exc()

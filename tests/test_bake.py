@@ -119,7 +119,7 @@ bpy = pytest.importorskip("bpy")
 
 
 def test_node_group_idempotent(baked):
-    from multilayer_skin.nodes.skin_group import GROUP_NAME, apply_to_material
+    from multilayer_skin.nodes.skin_group import apply_to_material
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mat = bpy.data.materials.new("Skin")
@@ -129,7 +129,7 @@ def test_node_group_idempotent(baked):
     mat.node_tree.links.new(user.outputs[0], node.inputs["Melanin Map"])
     again = apply_to_material(mat, baked.to_json(), None, 0.35, 1000.0)
     groups = [g.name for g in bpy.data.node_groups]
-    assert groups == [GROUP_NAME] and again == node
+    assert groups == ["Multilayer Skin (Skin)"] and again == node  # named after its material, never a .001
     assert node.inputs["Melanin Map"].is_linked and user.name in mat.node_tree.nodes and mix.name in mat.node_tree.nodes
     out = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
     assert out.inputs["Surface"].links[0].from_node == node

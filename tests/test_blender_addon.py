@@ -42,12 +42,12 @@ def test_register_bake_rebake_unregister(addon, tmp_path):
         t0 = time.perf_counter()
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
         bake_s = time.perf_counter() - t0
-        assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin"]
+        assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin (Skin)"]
         rec = json.loads(mat.multilayer_skin.bake_json)
         assert rec["lookups"] and rec["blender_version"] == "5.0"
         assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
-        assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin"]  # never a .001
+        assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin (Skin)"]  # never a .001
         # live update through the map inputs: fast, and the group node follows
         from multilayer_skin.addon.blender.props import LAST_UPDATE_MS
         from multilayer_skin.nodes.skin_group import find_group
@@ -156,3 +156,117 @@ def test_render_comparison_job_command(addon, tmp_path):
     res = subprocess.run(cmd + ["--models", "brdf,multipole"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "frames" / "multipole.png").is_file() and "[1/" in res.stderr
+
+
+def _baked(name: str, preset: str):
+    mat = bpy.data.materials.new(name)
+    with bpy.context.temp_override(material=mat):
+        assert bpy.ops.multilayer_skin.preset_apply(name=preset) == {"FINISHED"}
+        mat.multilayer_skin.live_update = False
+        assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
+    return mat
+
+
+def _lobe_colours(mat):
+    from multilayer_skin.nodes.skin_group import find_group
+
+    return sorted(tuple(round(v, 6) for v in n.outputs[0].default_value) for n in find_group(mat).nodes
+                  if n.bl_idname == "ShaderNodeRGB")
+
+
+def test_duplicated_materials_get_their_own_group(addon):
+    """Shift+D shares the group; baking the copy gives it its own and leaves the original's skin as it was."""
+    from multilayer_skin.nodes.skin_group import find_group
+
+    a = _baked("Skin_A", "fitzpatrick_ii")
+    colours_a = _lobe_colours(a)
+    b = a.copy()
+    b.name = "Skin_B"
+    assert find_group(b) == find_group(a)  # shared, as Blender copies it
+    with bpy.context.temp_override(material=b):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_vi")
+        b.multilayer_skin.live_update = False
+        assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
+    assert find_group(a) != find_group(b)
+    assert find_group(a).name == "Multilayer Skin (Skin_A)" and find_group(b).name == "Multilayer Skin (Skin_B)"
+    assert _lobe_colours(a) == colours_a and _lobe_colours(b) != colours_a
+    assert any("shared with Skin_A" in w for w in json.loads(b.multilayer_skin.bake_json)["warnings"])
+    assert len(bpy.data.node_groups) == 2
+
+
+def test_failed_bake_of_a_shared_group_touches_no_other_material(addon, monkeypatch):
+    import multilayer_skin.nodes.skin_group as G
+
+    a = _baked("Skin_A", "fitzpatrick_iii")
+    b = a.copy()
+    before_a, colours_a = snapshot(a), _lobe_colours(a)
+
+    def broken(*args, **kw):
+        raise ValueError("simulated failure while writing nodes")
+
+    monkeypatch.setattr(G, "apply_to_material", broken)
+    b.multilayer_skin.hemoglobin = 0.05
+    with bpy.context.temp_override(material=b):
+        with pytest.raises((RuntimeError, ValueError), match="simulated failure"):
+            bpy.ops.multilayer_skin.bake(lookups=False)
+    assert snapshot(a)[:3] == before_a[:3] and _lobe_colours(a) == colours_a
+    assert G.find_group(b) == G.find_group(a) and len(bpy.data.node_groups) == 1
+
+
+def test_operators_refuse_materials_whose_edits_would_not_persist(addon, tmp_path):
+    from multilayer_skin.addon.blender.props import skin_material_problem
+
+    gp = bpy.data.materials.new("Pencil")
+    bpy.data.materials.create_gpencil_data(gp)
+    assert "Grease Pencil" in skin_material_problem(gp)
+    lib = tmp_path / "lib.blend"
+    bpy.data.libraries.write(str(lib), {bpy.data.materials.new("Shared")})
+    with bpy.data.libraries.load(str(lib), link=True) as (src, dst):
+        dst.materials = ["Shared"]
+    linked = next(m for m in bpy.data.materials if m.library is not None)
+    assert "linked from" in skin_material_problem(linked)
+    for mat in (gp, linked):
+        with bpy.context.temp_override(material=mat):
+            assert not bpy.ops.multilayer_skin.bake.poll()
+    assert skin_material_problem(bpy.data.materials.new("Fine")) is None
+
+
+def test_first_bake_reports_the_replaced_surface_shader(addon):
+    mat = bpy.data.materials.new("Skin")
+    nt = mat.node_tree
+    out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    mine = nt.nodes.new("ShaderNodeEmission")
+    mine.name = "My Shader"
+    nt.links.new(mine.outputs[0], out.inputs["Surface"])
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
+        mat.multilayer_skin.live_update = False
+        assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
+    warnings = json.loads(mat.multilayer_skin.bake_json)["warnings"]
+    assert any("'My Shader'" in w and "kept" in w for w in warnings)
+    assert "My Shader" in nt.nodes  # still reachable, only unlinked
+
+
+def test_live_update_is_a_trailing_debounce(addon, monkeypatch):
+    """A drag (several changes) bakes once, DEBOUNCE_S after the last change; a stack-preset material's
+    sliders never raise."""
+    from multilayer_skin.addon.blender import props
+    from multilayer_skin.addon.blender.material_bake import parameter_hash
+
+    timers = []
+    monkeypatch.setattr(bpy.app.timers, "register", lambda fn, first_interval=0.0: timers.append(fn))
+    mat = _baked("Skin", "fitzpatrick_iii")
+    mat.multilayer_skin.live_update = True
+    for eta in (1.38, 1.37, 1.36):  # not a map parameter: needs a re-bake
+        mat.multilayer_skin.eta = eta
+    assert len(timers) == 1 and props.LAST_UPDATE_MS["value"] < 50
+    wait = timers[0]()
+    assert wait is not None and 0 < wait <= props.DEBOUNCE_S  # still inside the quiet time: waits again
+    assert mat.multilayer_skin.bake_hash != parameter_hash(mat.multilayer_skin)
+    props._LAST_CHANGE[mat.name] -= 10 * props.DEBOUNCE_S  # the drag ended long ago
+    assert timers[0]() is None
+    assert mat.multilayer_skin.bake_hash == parameter_hash(mat.multilayer_skin)
+    assert json.loads(mat.multilayer_skin.bake_json)["params"]["eta"] == pytest.approx(1.36)
+    stack = _baked("Milk", "wholemilk")
+    stack.multilayer_skin.live_update = True
+    stack.multilayer_skin.roughness = 0.3  # used to raise AttributeError (params is None for stack presets)

@@ -79,5 +79,5 @@ def test_extension_in_real_blender(tmp_path):
     assert result.get("ok"), result.get("error", "") + run.stdout[-2000:]
     assert result["version"].startswith("4.3")
     assert ["preset_apply", ["FINISHED"]] in result["steps"] and ["bake", ["FINISHED"]] in result["steps"]
-    assert result["bake"]["blender_version"] == "4.3" and result["node_groups"] == ["Multilayer Skin"]
+    assert result["bake"]["blender_version"] == "4.3" and result["node_groups"] == [f"Multilayer Skin ({result['material']})"]
     assert (ARTIFACTS / "panel.png").stat().st_size > 20_000

@@ -62,7 +62,7 @@ def user_preset_dir():
 def bake_material(material, lookups: bool = True, scene=None, progress=None) -> dict:
     """Bake and write the node group. Everything is computed before any datablock changes; if writing
     fails the previous group is restored, so a failed bake leaves the material as it was."""
-    from ...nodes.skin_group import apply_to_material, find_group, scene_mm_per_unit
+    from ...nodes.skin_group import apply_to_material, find_group, group_name, other_users, scene_mm_per_unit
     from ..bake.bake import bake
     from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
     from ..skin.spectral_profile import ColourSettings
@@ -84,27 +84,38 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
             lk_json[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
                             "radius_ratio": lk.radius_ratio.tolist()}
     mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
-    if material.node_tree is None:  # Blender 4.x materials can be node-less
-        material.use_nodes = True
+    if bpy.app.version < (5, 0, 0) and (material.node_tree is None or not material.use_nodes):
+        material.use_nodes = True  # Blender 4.x materials can be node-less (5.x always has nodes)
+    nt = material.node_tree
+    # The new group is built in a private copy: the old one (perhaps shared with other materials, e.g. after
+    # Shift+D) is never edited, so a failure or another material's bake cannot touch it.
     old = find_group(material)
-    backup = old.copy() if old is not None else None
-    old_name = old.name if old is not None else None
-    nodes_before = {n.name for n in material.node_tree.nodes}
+    mine = [n for n in nt.nodes if n.bl_idname == "ShaderNodeGroup" and old is not None and n.node_tree == old]
+    groups_before = set(bpy.data.node_groups)
+    nodes_before = {n.name for n in nt.nodes}
+    notes: list[str] = []
     try:
-        apply_to_material(material, res.to_json(), lk_json, s.roughness, mmpu)
-    except Exception:
-        for n in [n for n in material.node_tree.nodes if n.name not in nodes_before]:
-            material.node_tree.nodes.remove(n)
         if old is not None:
-            for n in material.node_tree.nodes:
-                if n.bl_idname == "ShaderNodeGroup" and n.node_tree == old:
-                    n.node_tree = backup
-            bpy.data.node_groups.remove(old)
-            backup.name = old_name
+            work = old.copy()
+            for n in mine:
+                n.node_tree = work
+        apply_to_material(material, res.to_json(), lk_json, s.roughness, mmpu, notes=notes)
+    except Exception:
+        for n in [n for n in nt.nodes if n.name not in nodes_before]:
+            nt.nodes.remove(n)
+        for n in mine:
+            n.node_tree = old
+        for g in [g for g in bpy.data.node_groups if g not in groups_before]:
+            bpy.data.node_groups.remove(g)
         raise
-    if backup is not None:
-        bpy.data.node_groups.remove(backup)
+    shared_with = other_users(old, material) if old is not None else []
+    if old is not None and not shared_with:
+        bpy.data.node_groups.remove(old)  # re-baking never leaves a .001 behind
+    elif shared_with:
+        notes.append(f"the group was shared with {', '.join(shared_with)}; this material now has its own")
+    find_group(material).name = group_name(material)
     record = res.to_json()
+    record["warnings"] = list(record.get("warnings", [])) + notes
     record.update({"params": source.to_dict() if kind == "skin" else None, "lookups": bool(lk_json),
                    "span": DEFAULT_SPAN, "mm_per_unit": mmpu})
     s.bake_json = json.dumps(record)

@@ -26,10 +26,33 @@ def active_material(context):
     return getattr(context, "material", None) or getattr(getattr(context, "object", None), "active_material", None)
 
 
+def skin_material_problem(mat) -> str | None:
+    """Why the skin operators cannot edit ``mat`` (None: they can). Edits of linked or overridden data do not
+    persist, and Grease Pencil materials have no shader nodes."""
+    if mat is None:
+        return "no active material"
+    if not hasattr(mat, "multilayer_skin"):
+        return "the Multilayer Skin add-on is not registered"
+    if getattr(mat, "library", None) is not None:
+        return f"material '{mat.name}' is linked from {mat.library.filepath}: edit it in that file"
+    if getattr(mat, "override_library", None) is not None:
+        return f"material '{mat.name}' is a library override: make it local first"
+    if getattr(mat, "is_grease_pencil", False):
+        return f"material '{mat.name}' is a Grease Pencil material (no shader nodes)"
+    return None
+
+
 def has_skin_material(context) -> bool:
-    """Poll of every skin operator: an active material carrying the Multilayer Skin settings."""
-    mat = active_material(context)
-    return mat is not None and hasattr(mat, "multilayer_skin")
+    """An active material the skin operators can edit (see :func:`skin_material_problem`)."""
+    return skin_material_problem(active_material(context)) is None
+
+
+def poll_skin_material(cls, context) -> bool:
+    """Poll of every skin operator; says why in the tooltip when it fails."""
+    problem = skin_material_problem(active_material(context))
+    if problem is not None and hasattr(cls, "poll_message_set"):
+        cls.poll_message_set(problem)
+    return problem is None
 
 
 def skin_parameters(settings) -> SkinParameters:
@@ -66,7 +89,7 @@ def _on_change(self, context) -> None:
     except ValueError:
         return
     node = _group_node(material)
-    params = baked.get("params", {})
+    params = baked.get("params") or {}  # None for a stack preset: every change re-bakes
     try:
         now = self.to_params().to_dict()
     except ValueError:
@@ -88,12 +111,23 @@ def _on_change(self, context) -> None:
     LAST_UPDATE_MS["value"] = (time.perf_counter() - t0) * 1e3
 
 
+#: Live update re-bakes this long after the *last* change (a trailing debounce: a slider drag bakes once).
+DEBOUNCE_S = 0.4
+_LAST_CHANGE: dict[str, float] = {}
+
+
 def _schedule_rebake(name: str) -> None:
+    _LAST_CHANGE[name] = time.monotonic()
     if name in _PENDING:
-        return
+        return  # the pending timer sees the new time and waits again
     _PENDING.add(name)
 
     def run():
+        from .material_bake import bake_material, parameter_hash
+
+        wait = DEBOUNCE_S - (time.monotonic() - _LAST_CHANGE.get(name, 0.0))
+        if wait > 1e-3:
+            return wait  # changed again meanwhile: run again after the remaining quiet time
         _PENDING.discard(name)
         mat = bpy.data.materials.get(name)
         if mat is None:
@@ -101,15 +135,17 @@ def _schedule_rebake(name: str) -> None:
         settings = mat.multilayer_skin
         if settings.bake_hash == parameter_hash(settings):
             return None
-        from .material_bake import bake_material, parameter_hash
-
         try:
             bake_material(mat, lookups=False)
         except Exception as exc:  # keep the UI alive; the panel shows the error
             settings.last_error = str(exc)
+        for window in getattr(bpy.context.window_manager, "windows", []):  # show the new values
+            for area in window.screen.areas:
+                if area.type in {"PROPERTIES", "NODE_EDITOR"}:
+                    area.tag_redraw()
         return None
 
-    bpy.app.timers.register(run, first_interval=0.4)
+    bpy.app.timers.register(run, first_interval=DEBOUNCE_S)
 
 
 def _prop(key: str, **kw):
