@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 
 class InputError(ValueError):
     """Invalid user input.
@@ -25,3 +28,16 @@ def check_table(data, allowed, where: str, required=()) -> None:
     for key in required:
         if key not in data:
             raise InputError(f"missing '{key}'", where=where)
+
+
+def read_toml(path: str | Path) -> dict:
+    """A TOML file as a table; a missing, unreadable or malformed file is an InputError naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such file", where=str(p))
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read ({exc.strerror})", where=str(p)) from None

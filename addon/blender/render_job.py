@@ -259,9 +259,8 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     from ..physics.layers import homogeneous_equivalent
     from ..physics.models import BEST_MODEL
     from ..physics.profile import total_reflectance
-    from ..skin.colour_pipeline import sample_wavelengths
     from ..skin.parameters import skin_stack
-    from ..skin.spectral_profile import ColourSettings, skin_total_rgb, weights_for
+    from ..skin.spectral_profile import ColourSettings, weights_for
     from . import render_scene as S
 
     if scene_file is not None:

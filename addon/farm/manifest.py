@@ -39,11 +39,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ..errors import InputError, check_table
+from ..errors import InputError, check_table, read_toml
 
 JOB_KEYS = {
     "bake": {"kind", "model", "blender_version", "method", "max_lobes"},
@@ -213,11 +212,5 @@ def _pair(value, where: str) -> tuple:
 
 def load_manifest(path: str | Path) -> tuple[dict, list[Task]]:
     """Read and expand a manifest file; every problem is an InputError naming the file and the field."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("no such file", where=str(p))
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
-    return data, expand(data, where=str(p))
+    data = read_toml(path)
+    return data, expand(data, where=str(Path(path)))

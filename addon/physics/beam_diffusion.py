@@ -283,7 +283,7 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
     def value(f, z_from_top: str):
         """(coefficient of a, coefficient of b, P, and the same for φ′) at the top or bottom physical face."""
-        q, e = f["q"], f["e"]
+        q = f["q"]
         if z_from_top == "top":
             ea = np.exp(-q * f["et"])
             eb = np.zeros_like(q) if math.isinf(f["d"]) else np.exp(-q * (f["d"] + f["eb"]))

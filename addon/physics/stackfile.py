@@ -17,11 +17,10 @@ Schema (all lengths mm, coefficients 1/mm)::
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, check_table
+from ..errors import InputError, check_table, read_toml
 from .layers import Layer, Stack
 
 TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description"}
@@ -93,14 +92,7 @@ def stack_from_dict(data: dict, where: str = "stack") -> Stack:
 
 def load_stack(path: str | Path) -> Stack:
     """Read a stack TOML file; every problem raises :class:`InputError` naming the file."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("no such file", where=str(p))
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
-    return stack_from_dict(data, where=str(p))
+    return stack_from_dict(read_toml(path), where=str(Path(path)))
 
 
 def stack_to_dict(stack: Stack) -> dict:

@@ -26,11 +26,10 @@ from __future__ import annotations
 import math
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError, check_table
+from ..errors import InputError, check_table, read_toml
 from ..physics.layers import Stack
 from ..physics.stackfile import stack_from_dict
 from .parameters import PARAMETER_RANGES, SkinParameters
@@ -132,12 +131,7 @@ def preset_from_dict(data: dict, where: str, origin: str = "builtin", path: Path
 def load_preset_file(path: str | Path, origin: str = "builtin") -> Preset:
     """Read and validate one preset file."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("no such file", where=str(p)) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
+    data = read_toml(p)
     preset = preset_from_dict(data, str(p), origin, p)
     if preset.name != p.stem:
         raise InputError(f"'name' is {preset.name!r} but the file is named {p.name!r}", where=str(p))
