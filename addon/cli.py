@@ -451,6 +451,8 @@ def _add_accuracy(sub) -> None:
     p = sub.add_parser("accuracy", help="model error vs the Monte Carlo for every skin preset (README table)")
     p.add_argument("--photons", type=int, default=200_000, help="photons per case (default 200000)")
     p.add_argument("--presets", metavar="A,B", help="comma-separated preset names (default: all skin presets)")
+    p.add_argument("--wavelengths-nm", metavar="L0,L1", help="cases: a subset of 450,550,650 (default all)")
+    p.add_argument("--g", metavar="G0,G1", help="cases: Monte Carlo anisotropy, a subset of 0.8,0 (default both)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_accuracy)
 
@@ -459,7 +461,10 @@ def _cmd_accuracy(args) -> int:
     from .studies.accuracy import accuracy_rows, summary
 
     names = [n.strip() for n in args.presets.split(",")] if args.presets else None
-    rows = accuracy_rows(args.photons, names, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    lam = parse_floats(args.wavelengths_nm, "--wavelengths-nm") if args.wavelengths_nm else None
+    gs = parse_floats(args.g, "--g") if args.g else None
+    rows = accuracy_rows(args.photons, names, progress=lambda s: print(s, file=sys.stderr, flush=True),
+                         wavelengths_nm=lam, anisotropies=gs)
     summ = summary(rows)
 
     def pct(v):

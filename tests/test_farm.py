@@ -82,6 +82,16 @@ def test_bad_manifests_are_refused_naming_the_field(bad, words):
     assert all(w in str(exc.value) for w in words) and "\n" not in str(exc.value)
 
 
+def test_accuracy_jobs_are_one_task_per_case(tmp_path):
+    out = plan(tmp_path, TINY.split("[[jobs]]")[0] + '[[jobs]]\nkind = "accuracy"\nphotons = 2000\n')
+    tasks = json.loads((out / "plan.json").read_text())["tasks"]
+    assert len(tasks) == 6 and {t["group"] for t in tasks} == {"fitzpatrick_iii.accuracy0"}
+    case = "fitzpatrick_iii.accuracy0.550nm_g0.8"
+    assert run_task(out, case, main)["status"] == "done"
+    rows = json.loads((out / "fitzpatrick_iii" / "accuracy_0" / "550nm_g0.8.json").read_text())["rows"]
+    assert {(r["wavelength_nm"], r["g"]) for r in rows} == {(550.0, 0.8)} and len(rows) == 7  # one per model
+
+
 def test_finished_task_is_skipped_and_a_failed_one_leaves_no_record(tmp_path):
     out = plan(tmp_path)
     tid = "fitzpatrick_iii.reference1.0000"

@@ -192,15 +192,21 @@ def expand(data: dict, where: str = "manifest") -> list[Task]:
                             str(batches), "--json"]
                     tasks.append(Task(f"{name}.reference{j}.{i:04d}", kind, name, argv, [out], stdout=out, seed=seed,
                                       group=f"{name}.reference{j}"))
-            else:  # accuracy: one preset, every wavelength and g of the README table
+            else:  # accuracy: one task per case (wavelength × Monte Carlo anisotropy) of the README table
+                from ..studies.accuracy import ACCURACY_NM
+
                 photons = _int(job, "photons", 200_000, 32, 10**12, jw)
                 if any(k in SKIN_KEYS for k in mats[names.index(name)]):
                     raise InputError("accuracy runs on presets as they are (no skin overrides)", where=jw)
                 preset = margs[1]
-                out = f"{name}/accuracy_{j}.json"
-                tasks.append(Task(f"{name}.accuracy{j}", kind, name,
-                                  ["accuracy", "--presets", preset, "--photons", str(photons), "--json"], [out],
-                                  stdout=out))
+                for g in (0.8, 0.0):
+                    for lam in ACCURACY_NM:
+                        case = f"{lam:g}nm_g{g:g}"
+                        out = f"{name}/accuracy_{j}/{case}.json"
+                        tasks.append(Task(f"{name}.accuracy{j}.{case}", kind, name,
+                                          ["accuracy", "--presets", preset, "--photons", str(photons),
+                                           "--wavelengths-nm", f"{lam:g}", "--g", f"{g:g}", "--json"], [out],
+                                          stdout=out, group=f"{name}.accuracy{j}"))
     return tasks
 
 

@@ -78,8 +78,12 @@ def merge_plan(plan_dir: str | Path) -> dict:
         elif t.kind == "bake":
             report["bakes"][t.id] = {"material": t.material, **{k: data.get(k) for k in (
                 "method", "n_lobes", "cycles_R_total", "target_R_total", "model", "blender_version", "warnings")}}
-        else:
-            report["accuracy"][t.id] = data
+        else:  # accuracy cases: the rows of every case together, summarised like the whole table
+            report["accuracy"].setdefault(t.group, []).extend(data["rows"])
+    if report["accuracy"]:
+        from ..studies.accuracy import summary
+
+        report["accuracy"] = {g: {"rows": rows, "summary": summary(rows)} for g, rows in report["accuracy"].items()}
     for group, chunks in groups.items():
         merged = merge_references(chunks, where=f"{root}: {group}")
         path = folders[group] / "merged.json"
@@ -107,6 +111,15 @@ def _markdown(report: dict) -> str:
                 de = m.get("delta_e_mean")
                 lines.append(f"| {k} | {m.get('label', name)} | {'—' if de is None else f'{de:.2f}'} | "
                              f"{'—' if de is None else format(m.get('delta_e_p95'), '.2f')} | {m.get('render_s')} |")
+        lines.append("")
+    if report["accuracy"]:
+        lines += ["## Model error against the Monte Carlo", "", "| group | model | g | max total error | "
+                  "max R(r) error |", "|---|---|---|---|---|"]
+        for g, acc in report["accuracy"].items():
+            for s in acc["summary"]:
+                pe = s["max_profile_error"]
+                lines.append(f"| {g} | {s['model']} ({s['combine']}) | {s['g']:g} | {100 * s['max_total_error']:.1f} % | "
+                             f"{'—' if pe is None else f'{100 * pe:.1f} %'} |")
         lines.append("")
     if report["references"]:
         lines += ["## Monte Carlo references (merged chunks)", "", "| group | photons | chunks | R_total ± s.e. |",

@@ -32,7 +32,7 @@ DEFAULT_RADII = 128
 class Profile:
     """Result of :func:`compute_profile`. Profiles are per unit flux entering the top face.
 
-    For the beam models (``pbd``, ``pbd-ad``) R and T diverge like 1/r at r = 0
+    For the surface-source models (``pbd``, ``pbd-ad``, ``transport``) R diverges like 1/r at r = 0
     (sources reach the surface); the value listed at r = 0 is the one at the
     smoothing width ε = ℓ_min/20 (:func:`.beam_stack.smoothing_width`).
     """
@@ -52,8 +52,9 @@ class Profile:
     warnings: list[str] = field(default_factory=list)
     #: (C,) the unscattered beam reflected by the bottom face (a δ at r = 0, in R_total, not in R(r))
     R_collimated: np.ndarray | None = None
-    #: (C,) energy R(r) gains where the model's profile is negative and is reported as 0 (∫R = R_total
-    #: − R_collimated + R_clamped, within the tolerance)
+    #: (C,) energy R(r) gains where the model's profile is negative and is reported as 0, so that
+    #: ∫R 2πr dr = R_total − R_collimated + R_clamped wherever the transform resolves the profile (README
+    #: "Robustness" says where it does not)
     R_clamped: np.ndarray | None = None
 
     def __post_init__(self) -> None:

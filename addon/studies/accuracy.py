@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..physics.layers import Layer, Stack, homogeneous_equivalent
 from ..physics.models import get_model
 from ..physics.montecarlo import simulate_stack
@@ -40,8 +41,15 @@ def radii_for(stack: Stack, c: int) -> np.ndarray:
 
 
 def accuracy_rows(photons: int = 200_000, presets: list[str] | None = None, seed: int = 5,
-                  progress=None) -> list[dict]:
-    """One row per (preset, wavelength, g, model): ``total_error``, ``profile_error`` vs the Monte Carlo."""
+                  progress=None, wavelengths_nm=None, anisotropies=None) -> list[dict]:
+    """One row per (preset, wavelength, g, model): ``total_error``, ``profile_error`` vs the Monte Carlo.
+
+    ``wavelengths_nm`` / ``anisotropies`` pick cases of the table (subsets of :data:`ACCURACY_NM` and
+    (0.8, 0.0)); a farm runs one case per task with the same numbers the whole table gives.
+    """
+    for value, allowed, flag in ((wavelengths_nm, ACCURACY_NM, "--wavelengths-nm"), (anisotropies, (0.8, 0.0), "--g")):
+        if value is not None and (not value or any(v not in allowed for v in value)):
+            raise InputError(f"cases are {', '.join(f'{a:g}' for a in allowed)}; got {list(value)}", where=flag)
     say = progress or (lambda s: None)
     lib = load_library()
     names = presets or [p.name for p in lib.presets.values() if p.kind == "skin"]
@@ -49,8 +57,12 @@ def accuracy_rows(photons: int = 200_000, presets: list[str] | None = None, seed
     for name in names:
         base = skin_stack(lib.get(name).skin, ACCURACY_NM)
         for g in (0.8, 0.0):
+            if anisotropies is not None and g not in anisotropies:
+                continue
             stack = with_anisotropy(base, g)
             for c, lam in enumerate(ACCURACY_NM):
+                if wavelengths_nm is not None and lam not in wavelengths_nm:
+                    continue
                 one = Stack(tuple(Layer.create(L.sigma_a[c:c + 1], sigma_s=L.sigma_s_reduced[c:c + 1] / (1 - g),
                                                g=[g], thickness_mm=L.thickness_mm, eta=L.eta, name=L.name)
                                   for L in stack.layers), stack.outside_eta, stack.below_eta)
