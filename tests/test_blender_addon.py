@@ -146,16 +146,39 @@ def test_build_extension_zip(tmp_path):
 @pytest.mark.slow
 def test_render_comparison_job_command(addon, tmp_path):
     """The Render Comparison button runs the job in a separate process; its command line works."""
-    from multilayer_skin.operators.render import job_command
+    from multilayer_skin.operators.render import job_command, job_environment
 
     mat = bpy.data.materials.new("Skin")
     with bpy.context.temp_override(material=mat):
         bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
-    cmd = job_command(mat.multilayer_skin, str(tmp_path / "frames"), resolution=(24, 16), samples=1)
+        mat.multilayer_skin.dermis_semi_infinite = False
+        mat.multilayer_skin.dermis_mm = 1.5
+    cmd = job_command(mat.multilayer_skin, str(tmp_path / "frames"), resolution=(24, 16), samples=1,
+                      working_space="ACEScg")
     assert cmd[:3] == [sys.executable, "-m", "multilayer_skin"] and "--preset" in cmd
-    res = subprocess.run(cmd + ["--models", "brdf,multipole"], capture_output=True, text=True, timeout=600)
+    assert cmd[cmd.index("--dermis-mm") + 1] == "1.5" and cmd[cmd.index("--working-space") + 1] == "ACEScg"
+    res = subprocess.run(cmd + ["--models", "brdf,multipole"], capture_output=True, text=True, timeout=600,
+                         env=job_environment())
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "frames" / "multipole.png").is_file() and "[1/" in res.stderr
+    metrics = json.loads((tmp_path / "frames" / "metrics.json").read_text())
+    assert metrics["skin"]["dermis_mm"] == 1.5  # every skin parameter of the material reaches the job
+
+
+def test_render_comparison_sees_user_presets_and_refuses_stack_presets(addon, tmp_path, monkeypatch):
+    """A preset saved in Blender (extension user directory) reaches the job's process; a measured-medium
+    preset is refused before any process starts."""
+    import multilayer_skin.addon.blender.material_bake as MB
+    from multilayer_skin.operators.render import job_environment
+
+    monkeypatch.setattr(MB, "user_preset_dir", lambda: str(tmp_path / "user"))
+    assert job_environment()["MULTILAYER_SKIN_PRESET_DIR"] == str(tmp_path / "user")
+    mat = bpy.data.materials.new("Milk")
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="wholemilk")
+        with pytest.raises(RuntimeError, match="measured medium, not skin"):  # an ERROR report, CANCELLED
+            bpy.ops.multilayer_skin.render_comparison(directory=str(tmp_path / "out"))
+    assert not (tmp_path / "out").exists()
 
 
 def _baked(name: str, preset: str):
