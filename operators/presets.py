@@ -76,6 +76,8 @@ class MLS_OT_preset_add(bpy.types.Operator):
 
     name: bpy.props.StringProperty(name="Name", default="my_skin")
     description: bpy.props.StringProperty(name="Description", default="User skin preset")
+    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
+                                      description="replace a user preset of the same name")
 
     @classmethod
     def poll(cls, context):
@@ -94,6 +96,11 @@ class MLS_OT_preset_add(bpy.types.Operator):
             preset = Preset(name, "skin", self.name, self.description, "saved from Blender", s.to_params(), None,
                             {"roughness": s.roughness}, "user")
             preset_from_dict(preset.to_dict(), f"preset '{name}'", "user")  # validate name and values
+            lib = _library()
+            if name in lib.presets and lib.presets[name].origin != "user":
+                raise InputError(f"'{name}' is a built-in preset: choose another name", where="Name")
+            if name in lib.presets and not self.overwrite:
+                raise InputError(f"a user preset '{name}' exists: tick Overwrite to replace it", where="Name")
             path = save_preset(preset, user_preset_dir())
         except (InputError, ValueError) as exc:
             self.report({"ERROR"}, str(exc))
@@ -110,6 +117,19 @@ class MLS_OT_preset_remove(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     name: bpy.props.StringProperty(name="Preset")
+
+    @classmethod
+    def poll(cls, context):
+        try:
+            has_user = any(p.origin == "user" for p in _library().presets.values())
+        except InputError:
+            has_user = False
+        if not has_user and hasattr(cls, "poll_message_set"):
+            cls.poll_message_set("there are no user presets to remove")
+        return has_user
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_confirm(self, event)
 
     def execute(self, context):
         lib = _library()

@@ -293,3 +293,25 @@ def test_live_update_is_a_trailing_debounce(addon, monkeypatch):
     stack = _baked("Milk", "wholemilk")
     stack.multilayer_skin.live_update = True
     stack.multilayer_skin.roughness = 0.3  # used to raise AttributeError (params is None for stack presets)
+
+
+def test_preset_add_never_overwrites_silently_and_remove_needs_a_user_preset(addon, tmp_path, monkeypatch):
+    import multilayer_skin.addon.blender.material_bake as MB
+
+    monkeypatch.setattr(MB, "user_preset_dir", lambda: str(tmp_path / "user"))
+    mat = bpy.data.materials.new("Skin")
+    with bpy.context.temp_override(material=mat):
+        assert not bpy.ops.multilayer_skin.preset_remove.poll()  # nothing of the user's to remove
+        assert bpy.ops.multilayer_skin.preset_add(name="mine") == {"FINISHED"}
+        first = (tmp_path / "user" / "mine.toml").read_text()
+        mat.multilayer_skin.melanin = 0.2
+        with pytest.raises(RuntimeError, match="tick Overwrite"):
+            bpy.ops.multilayer_skin.preset_add(name="mine")
+        assert (tmp_path / "user" / "mine.toml").read_text() == first
+        with pytest.raises(RuntimeError, match="built-in preset"):
+            bpy.ops.multilayer_skin.preset_add(name="fitzpatrick_iii")
+        assert bpy.ops.multilayer_skin.preset_add(name="mine", overwrite=True) == {"FINISHED"}
+        assert (tmp_path / "user" / "mine.toml").read_text() != first
+        assert bpy.ops.multilayer_skin.preset_remove.poll()
+        assert bpy.ops.multilayer_skin.preset_remove(name="mine") == {"FINISHED"}
+        assert not (tmp_path / "user" / "mine.toml").exists()
