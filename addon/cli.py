@@ -570,14 +570,12 @@ def _cmd_batch(args) -> int:
     elif args.format == "flamenco":
         import shutil
 
-        job_type = Path(__file__).resolve().parent / "farm" / "flamenco" / "multilayer_skin_batch.js"
-        shutil.copyfile(job_type, out / job_type.name)
-        job = {"name": f"Multilayer Skin batch {name}", "type": "multilayer-skin-batch", "priority": 50,
-               "submitter_platform": "linux", "settings": {"plan_dir": str(out.resolve()),
-                                                           "task_ids": ",".join(t.id for t in tasks),
-                                                           "command": args.command}}
+        from .farm.flamenco_job import JOB_TYPE_FILE, flamenco_job
+
+        shutil.copyfile(JOB_TYPE_FILE, out / JOB_TYPE_FILE.name)
+        job = flamenco_job(name, tasks, str(out.resolve()), args.command)
         (out / "flamenco_job.json").write_text(json.dumps(job, indent=1))
-        written += [job_type.name, "flamenco_job.json"]
+        written += [JOB_TYPE_FILE.name, "flamenco_job.json"]
     summary = {"plan_dir": str(out), "tasks": len(tasks), "written": written,
                "kinds": {k: sum(t.kind == k for t in tasks) for k in sorted({t.kind for t in tasks})}}
     _emit(summary, args.json, lambda: f"{len(tasks)} tasks ({', '.join(f'{v} {k}' for k, v in summary['kinds'].items())})"

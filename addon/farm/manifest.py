@@ -82,7 +82,10 @@ class Task:
 
 
 def _int(job: dict, key: str, default: int, lo: int, hi: int, where: str) -> int:
-    v = job.get(key, default)
+    return _check_int(job.get(key, default), key, lo, hi, where)
+
+
+def _check_int(v, key: str, lo: int, hi: int, where: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
         raise InputError(f"'{key}' must be an integer in {lo}–{hi}, got {v!r}", where=where)
     return v
@@ -161,7 +164,7 @@ def expand(data: dict, where: str = "manifest") -> list[Task]:
                     argv = ["render", *margs, *sargs, "--out", folder, "--quality", str(job.get("quality", "draft")),
                             "--json"]
                     if "resolution" in job:
-                        w, h = (_int({"v": v}, "v", 0, 8, 8192, jw) for v in _pair(job["resolution"], jw))
+                        w, h = (_check_int(v, "resolution", 8, 8192, jw) for v in _pair(job["resolution"], jw))
                         argv += ["--resolution", str(w), str(h)]
                     if "samples" in job:
                         argv += ["--samples", str(_int(job, "samples", 32, 1, 1_000_000, jw))]

@@ -45,8 +45,7 @@ def check_range(value: float, name: str, where: str | None, limits: str | None =
 
 
 def _as_channels(values, name: str, where: str, channels: int | None) -> np.ndarray:
-    items = values if isinstance(values, (list, tuple)) else [values] if not isinstance(values, np.ndarray) else []
-    if any(isinstance(x, bool) for x in items):
+    if isinstance(values, bool) or (isinstance(values, (list, tuple)) and any(isinstance(x, bool) for x in values)):
         raise InputError(f"'{name}' must be numbers, not booleans (got {values!r})", where=where)
     try:
         arr = np.atleast_1d(np.asarray(values, dtype=float))

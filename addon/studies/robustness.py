@@ -16,11 +16,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from ..errors import InputError
 from ..physics.layers import Layer, Stack
-from ..physics.profile import Profile, compute_profile
+from ..physics.profile import Profile, compute_profile, disk_energy
 
 #: The ranges random valid stacks are drawn from (log-uniform for coefficients and thickness).
 RANGES = {
@@ -60,9 +59,8 @@ def random_stack(rng: np.random.Generator, channels: int = 1, one_index: bool | 
 
 
 def reflected_energy(prof: Profile) -> np.ndarray:
-    """∫R(r) 2πr dr over the profile's radii (trapezoid in r; R ∝ 1/r near 0 integrates exactly)."""
-    r = prof.r_mm
-    return np.array([trapezoid(prof.R[c] * 2.0 * np.pi * r, r) for c in range(prof.R.shape[0])])
+    """∫R(r) 2πr dr over the profile's radii (trapezoid in r, as :func:`.profile.disk_energy`)."""
+    return disk_energy(prof.R, prof.r_mm)
 
 
 def violations(prof: Profile) -> list[str]:
