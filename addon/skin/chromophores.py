@@ -11,6 +11,12 @@ References
 - Prahl, S. (OMLC), "Tabulated molar extinction coefficient for hemoglobin
   in water" (``data/hemoglobin_prahl.csv``); whole-blood conversion
   σa = ln(10) ε · 150 g/L / 64 500 g/mol (physics.md §4.2).
+- PhotochemCAD (Du et al. 1998, Photochem. Photobiol. 68:141; Dixon et al. 2005, 81:212) via Prahl (OMLC):
+  molar extinction of β-carotene in hexane (entry 041, 139 500 cm⁻¹/M at 451 nm) and of bilirubin in
+  chloroform (entry 119, 55 000 cm⁻¹/M at 450.8 nm), ``data/*_photochemcad.csv``; σa = ln(10) ε c.
+- Jacques, S. L. (2013), "Optical properties of biological tissues: a review", Phys. Med. Biol. 58:R37,
+  Table 2: reduced scattering of skin μs′ = a (λ/500 nm)^−b, a = 46.0 cm⁻¹ (4.6 mm⁻¹), b = 1.421 (mean of the
+  skin/dermis fits).
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ BASELINE = (0.0244, 8.53, 154.0, 66.2)
 BLOOD_G_PER_L, HB_G_PER_MOL = 150.0, 64500.0
 #: Reduced scattering of the epidermis: 14.74 λ^−0.22 + 2.2×10¹¹ λ^−4 mm⁻¹ (D&J 2006 eq. 8).
 SCATTER_MIE, SCATTER_MIE_P, SCATTER_RAYLEIGH = 14.74, 0.22, 2.2e11
+#: Jacques (2013) skin average: μs′(500 nm) = 4.6 mm⁻¹, power b = 1.421.
+JACQUES_SKIN_A_MM, JACQUES_SKIN_B = 4.6, 1.421
+#: Molar masses (g/mol) of β-carotene (C40H56) and bilirubin (C33H36N4O6), for µg/dL ↔ µmol/L.
+CAROTENE_G_PER_MOL, BILIRUBIN_G_PER_MOL = 536.87, 584.66
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
@@ -88,3 +98,32 @@ def epidermis_scattering(wavelength_nm) -> np.ndarray:
     """Reduced scattering σs′ (1/mm) of the epidermis (Mie-like + Rayleigh)."""
     lam = _nm(wavelength_nm)
     return SCATTER_MIE * lam**-SCATTER_MIE_P + SCATTER_RAYLEIGH * lam**-4.0
+
+
+@lru_cache(maxsize=None)
+def _photochemcad(name: str) -> tuple[np.ndarray, np.ndarray]:
+    lines = (DATA_DIR / f"{name}_photochemcad.csv").read_text(encoding="utf-8").splitlines()
+    data = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    return data[:, 0], np.maximum(data[:, 1], 0.0)  # negative entries are the instrument's baseline noise
+
+
+def _molar(name: str, wavelength_nm, micromolar: float) -> np.ndarray:
+    """σa (1/mm) of ``micromolar`` µmol/L of a PhotochemCAD compound: ln(10) ε c, 0 beyond the table (700 nm)."""
+    lam_tab, eps = _photochemcad(name)
+    eps_l = np.interp(_nm(wavelength_nm), lam_tab, eps, left=float(eps[0]), right=0.0)
+    return math.log(10.0) * eps_l * micromolar * 1e-6 / 10.0  # cm⁻¹ → mm⁻¹
+
+
+def beta_carotene(wavelength_nm, micromolar: float = 1.0) -> np.ndarray:
+    """σa (1/mm) of β-carotene at ``micromolar`` µmol/L (its hexane spectrum; no absorption above ~530 nm)."""
+    return _molar("beta_carotene", wavelength_nm, micromolar)
+
+
+def bilirubin(wavelength_nm, micromolar: float = 1.0) -> np.ndarray:
+    """σa (1/mm) of bilirubin at ``micromolar`` µmol/L (its chloroform spectrum, peak at 451 nm)."""
+    return _molar("bilirubin", wavelength_nm, micromolar)
+
+
+def power_law_scattering(wavelength_nm, a_500_mm: float, b: float) -> np.ndarray:
+    """Reduced scattering μs′ = a (λ/500 nm)^−b (1/mm), the form of Jacques (2013) eq. 2 without Rayleigh."""
+    return a_500_mm * (_nm(wavelength_nm) / 500.0) ** -b
