@@ -382,6 +382,12 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     return out
 
 
+@lru_cache(maxsize=8)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [−1, 1] (computed once per n)."""
+    return np.polynomial.legendre.leggauss(n)
+
+
 @lru_cache(maxsize=4096)
 def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                             sigma_t: float | None = None) -> float:
@@ -389,7 +395,7 @@ def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     if st <= 0 or sigma_s <= 0:
         return 0.0
-    x, wq = np.polynomial.legendre.leggauss(160)
+    x, wq = _gauss_legendre(160)
     lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
     ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
     r = np.exp(ln_r)

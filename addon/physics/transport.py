@@ -348,6 +348,18 @@ def _add(a: Interior, b: Interior) -> Interior:
     )
 
 
+@lru_cache(maxsize=512)
+def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: float, n_mu: int, n_phi: int,
+                 mu_c: float) -> Interior:
+    """:func:`slab` of one layer at one frequency, cached (small: one (1, N, N) set of operators each)."""
+    q = quadrature(n_mu, n_phi, mu_c)
+    f, chi = delta_m(g, legendre_order(n_mu, n_phi))
+    ss_m = sigma_s * (1.0 - f)
+    st_m = sa + ss_m
+    a = (st_m + 1j * k * q.sx[None, :]) / q.mu[None, :]
+    return Interior.of(slab(a, st_m, ss_m, phase_matrices(q, chi), q, thickness_mm))
+
+
 def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
                           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
     """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top.
@@ -360,7 +372,8 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     it is near-axis diffuse light and stays in R̂_ms.
     """
     eta_top, eta_bot = stack.boundary_etas(0)[0], stack.boundary_etas(len(stack.layers) - 1)[1]
-    q = quadrature(n_mu, n_phi, round(critical_cosine(eta_top), 12))
+    mu_c = round(critical_cosine(eta_top), 12)
+    q = quadrature(n_mu, n_phi, mu_c)
     order = legendre_order(n_mu, n_phi)
     k = np.asarray(k, dtype=float)
     N = q.mu.size
@@ -374,7 +387,10 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
         st_m = sa + ss_m
         phases = phase_matrices(q, chi)
         a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
-        part = Interior.of(slab(a, st_m, ss_m, phases, q, layer.thickness_mm))
+        if k.size == 1:  # totals: a skin table varies one layer at a time, so the other's operators are reused
+            part = _totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c)
+        else:
+            part = Interior.of(slab(a, st_m, ss_m, phases, q, layer.thickness_mm))
         inner = part if inner is None else _add(inner, part)
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
