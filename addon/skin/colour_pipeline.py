@@ -79,19 +79,48 @@ def sample_wavelengths(step_nm: float) -> np.ndarray:
     return np.arange(lo, hi + 1e-9, step_nm)
 
 
+#: Observers by the field size (degrees) a measurement names.
+OBSERVERS = {2: OBSERVER, 10: "CIE 1964 10 Degree Standard Observer"}
+
+
 @lru_cache(maxsize=64)
-def _weights(wavelengths: tuple[float, ...], illuminant: str, working_space: str) -> np.ndarray:
+def _xyz_weights(wavelengths: tuple[float, ...], illuminant: str, observer: str) -> np.ndarray:
+    """(3, N) map of a sampled reflectance spectrum to XYZ (white → Y = 1), linear interpolation on 1 nm."""
     colour = colour_module()
     lam_fine = np.arange(SPECTRAL_RANGE_NM[0], SPECTRAL_RANGE_NM[1] + 0.5, 1.0)
-    cmfs = colour.MSDS_CMFS[OBSERVER].copy().align(colour.SpectralShape(lam_fine[0], lam_fine[-1], 1.0))
-    sd = colour.SDS_ILLUMINANTS[illuminant].copy().align(colour.SpectralShape(lam_fine[0], lam_fine[-1], 1.0))
+    shape = colour.SpectralShape(lam_fine[0], lam_fine[-1], 1.0)
+    cmfs = colour.MSDS_CMFS[observer].copy().align(shape)
+    sd = colour.SDS_ILLUMINANTS[illuminant].copy().align(shape)
     xyz_bar = cmfs.values * sd.values[:, None]  # (401, 3)
     lam = np.asarray(wavelengths)
     if lam.size == 1:
         interp = np.ones((lam_fine.size, 1))
     else:
         interp = np.stack([np.interp(lam_fine, lam, np.eye(lam.size)[j]) for j in range(lam.size)], axis=1)
-    xyz_w = xyz_bar.T @ interp / xyz_bar[:, 1].sum()  # (3, N); white → Y = 1
+    w = xyz_bar.T @ interp / xyz_bar[:, 1].sum()
+    w.setflags(write=False)
+    return w
+
+
+def xyz_weights(wavelengths_nm, illuminant: str = DEFAULT_ILLUMINANT, observer: int = 2) -> np.ndarray:
+    """(3, N) matrix mapping a reflectance spectrum at ``wavelengths_nm`` to CIE XYZ (Y of white = 1)
+    for the 2° (CIE 1931) or 10° (CIE 1964) observer."""
+    if observer not in OBSERVERS:
+        raise InputError(f"observer must be 2 or 10 (degrees), got {observer!r}", where="observer")
+    lam = tuple(float(x) for x in np.atleast_1d(wavelengths_nm))
+    return _xyz_weights(lam, illuminant_name(illuminant), OBSERVERS[observer])
+
+
+def xyz_to_lab(xyz: np.ndarray, illuminant: str = DEFAULT_ILLUMINANT, observer: int = 2) -> np.ndarray:
+    """CIELAB of XYZ (…, 3) relative to the illuminant's white for that observer."""
+    colour = colour_module()
+    return colour.XYZ_to_Lab(np.asarray(xyz, dtype=float), illuminant=colour.CCS_ILLUMINANTS[OBSERVERS[observer]][illuminant])
+
+
+@lru_cache(maxsize=64)
+def _weights(wavelengths: tuple[float, ...], illuminant: str, working_space: str) -> np.ndarray:
+    colour = colour_module()
+    xyz_w = _xyz_weights(wavelengths, illuminant, OBSERVER)
     space = colour.RGB_COLOURSPACES[WORKING_SPACES[working_space]]
     xy_ill = colour.CCS_ILLUMINANTS[OBSERVER][illuminant]
     m = colour.XYZ_to_RGB(np.eye(3), space, illuminant=xy_ill, chromatic_adaptation_transform="CAT02").T
