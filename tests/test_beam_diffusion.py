@@ -9,7 +9,7 @@ from multilayer_skin.addon.physics.fresnel import diffuse_fresnel_reflectance_ex
 from multilayer_skin.addon.physics.layers import Layer, Stack
 from multilayer_skin.addon.physics.montecarlo import simulate_stack
 from multilayer_skin.addon.physics.profile import compute_profile, total_reflectance
-from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.parameters import SkinParameters, skin_stack
 from multilayer_skin.addon.skin.presets import load_library
 from scipy import integrate
 from test_profile import HARD  # the same hard cases the multipole is held to
@@ -82,16 +82,22 @@ def test_single_scattering_anisotropic_against_angular_integral():
     assert bd.single_scattering_total(1 - alb, alb, g, 1.0, math.inf) == pytest.approx(exact, rel=3e-3)
 
 
+#: The Donner & Jensen (2006) skin this comparison was measured on (the fitzpatrick_iii preset before the presets
+#: were fitted to measured skin colour): melanin 1.2 %, blood 2 %, epidermis 0.25 mm, dermis σs′ half the epidermis.
+DJ_MEDIUM_SKIN = SkinParameters(melanin=0.012, melanin_blend=0.7, hemoglobin=0.02, epidermis_mm=0.25)
+
+
 def _mc_case(name, lam, photons, seed=9):
-    stack = skin_stack(load_library("/nonexistent").get(name).skin, [lam])
+    skin = DJ_MEDIUM_SKIN if name == "dj_medium" else load_library("/nonexistent").get(name).skin
+    stack = skin_stack(skin, [lam])
     ell_d = float(stack.layers[-1].mean_free_path[0])
     r = np.geomspace(2 * ell_d, 8 * ell_d, 6)
     return stack, r, simulate_stack(stack, photons, r, seed=seed)
 
 
 def test_pbd_ad_radial_profile_against_monte_carlo():
-    """Fitzpatrick III at 550 nm, g = 0.8: the multipole shape is 40–45 % low beyond 2ℓ; pbd-ad is within 10 %."""
-    stack, r, mc = _mc_case("fitzpatrick_iii", 550.0, 300_000)
+    """D&J medium skin at 550 nm, g = 0.8: the multipole shape is 40–45 % low beyond 2ℓ; pbd-ad is within 10 %."""
+    stack, r, mc = _mc_case("dj_medium", 550.0, 300_000)
     err = lambda m: np.abs(compute_profile(stack, r, model=m).R[0] / mc.R[0] - 1)  # noqa: E731
     tol = 0.10 + 3 * mc.R_se[0] / mc.R[0]
     assert np.all(err("pbd-ad") < tol)

@@ -35,7 +35,7 @@ from ..physics.stackfile import stack_from_dict
 from .parameters import PARAMETER_RANGES, SkinParameters
 
 BUILTIN_DIR = Path(__file__).resolve().parents[2] / "presets"
-PRESET_KEYS = {"name", "label", "kind", "description", "source", "skin", "stack", "surface"}
+PRESET_KEYS = {"name", "label", "kind", "description", "source", "anchor", "skin", "stack", "surface"}
 SURFACE_RANGES = {"roughness": (0.0, 1.0)}
 KINDS = ("skin", "stack")
 _NAME = re.compile(r"^[a-z0-9_]+$")
@@ -55,6 +55,8 @@ class Preset:
     surface: dict = field(default_factory=dict)
     origin: str = "builtin"
     path: Path | None = None
+    #: Id of the measured skin colour (``skin.anchors``) a skin preset represents ("" for none).
+    anchor: str = ""
 
     @property
     def stack(self) -> Stack | None:
@@ -67,6 +69,8 @@ class Preset:
             out["skin"] = self.skin.to_dict()
         if self.stack_data is not None:
             out["stack"] = self.stack_data
+        if self.anchor:
+            out["anchor"] = self.anchor
         if self.surface:
             out["surface"] = dict(self.surface)
         return out
@@ -84,7 +88,7 @@ def user_dir() -> Path:
 def preset_from_dict(data: dict, where: str, origin: str = "builtin", path: Path | None = None) -> Preset:
     """Validate parsed preset data; errors name ``where`` (the file) and the key."""
     check_table(data, PRESET_KEYS, where, required=("name", "kind", "description"))
-    for key in ("name", "kind", "label", "description", "source"):
+    for key in ("name", "kind", "label", "description", "source", "anchor"):
         if key in data and not isinstance(data[key], str):
             raise InputError(f"'{key}' must be a string, got {data[key]!r}", where=where)
     name = data["name"]
@@ -115,6 +119,14 @@ def preset_from_dict(data: dict, where: str, origin: str = "builtin", path: Path
         if not isinstance(stack_data, dict):
             raise InputError("needs a [stack] table", where=where)
         stack_from_dict(stack_data, where=f"{where}: [stack]")
+    anchor = data.get("anchor", "")
+    if anchor:
+        from .anchors import load_anchors
+
+        if kind != "skin":
+            raise InputError("'anchor' names the measured colour of a skin preset; a stack preset has none", where=where)
+        if anchor not in load_anchors():
+            raise InputError(f"unknown anchor {anchor!r}; see `multilayer-skin anchors`", where=where)
     surface = data.get("surface", {})
     if not isinstance(surface, dict):
         raise InputError("'surface' must be a table", where=where)
@@ -125,7 +137,7 @@ def preset_from_dict(data: dict, where: str, origin: str = "builtin", path: Path
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
             raise InputError(f"[surface] '{key}' must be a number in [{lo}, {hi}], got {value!r}", where=where)
     return Preset(name, kind, data.get("label", name), data["description"], data.get("source", ""), skin,
-                  stack_data, dict(surface), origin, path)
+                  stack_data, dict(surface), origin, path, anchor)
 
 
 def load_preset_file(path: str | Path, origin: str = "builtin") -> Preset:
