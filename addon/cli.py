@@ -65,6 +65,12 @@ SKIN_FLAGS = {
     "dermis_mm": "--dermis-mm",
     "eta": "--eta",
     "anisotropy": "--anisotropy",
+    "dermis_scattering_scale": "--dermis-scattering-scale",
+    "carotene_epidermis": "--carotene-epidermis",
+    "carotene_blood": "--carotene-blood",
+    "bilirubin_blood": "--bilirubin-blood",
+    "dermis_scattering_500": "--dermis-scattering-500",
+    "dermis_scattering_power": "--dermis-scattering-power",
 }
 
 
@@ -242,6 +248,7 @@ def _add_presets(sub) -> None:
 
 
 def _cmd_presets(args) -> int:
+    from .skin.anchors import delta_e_lab, get_anchor, ita_class, ita_degrees, skin_lab
     from .skin.presets import load_library
     from .skin.spectral_profile import skin_total_rgb, stack_total_rgb
 
@@ -252,8 +259,15 @@ def _cmd_presets(args) -> int:
     rows = []
     for p in lib.presets.values():
         rgb = skin_total_rgb(p.skin, settings) if p.kind == "skin" else stack_total_rgb(p.stack, settings)
-        rows.append({"name": p.name, "kind": p.kind, "label": p.label, "description": p.description,
-                     "rgb": [float(x) for x in rgb], "origin": p.origin, "source": p.source})
+        row = {"name": p.name, "kind": p.kind, "label": p.label, "description": p.description,
+               "rgb": [float(x) for x in rgb], "origin": p.origin, "source": p.source}
+        if p.anchor:  # the measured colour it represents, and how far it is from it
+            anchor = get_anchor(p.anchor)
+            lab = skin_lab(p.skin, anchor)
+            row.update(anchor=p.anchor, anchor_lab=list(anchor.lab), lab=[float(x) for x in lab],
+                       ita=ita_degrees(lab[0], lab[2]), ita_class=ita_class(ita_degrees(lab[0], lab[2])),
+                       delta_e_anchor=delta_e_lab(lab, anchor.lab))
+        rows.append(row)
 
     def table() -> str:
         out = [f"{'name':<18}{'kind':<7}{'R':>7}{'G':>7}{'B':>7}  description"]
@@ -583,9 +597,132 @@ def _cmd_batch(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- match
+def _add_match(sub) -> None:
+    from .physics.models import BEST_MODEL
+
+    p = sub.add_parser("match", help="skin parameters whose total reflectance matches a colour (colour → skin)")
+    target = p.add_mutually_exclusive_group(required=True)
+    target.add_argument("--rgb", metavar="R,G,B", help="linear RGB in the working space (total diffuse reflectance)")
+    target.add_argument("--anchor", metavar="ID", help="a measured skin colour (see `multilayer-skin anchors`)")
+    add_skin_options(p)
+    add_colour_options(p)
+    p.add_argument("--free", metavar="A,B", help="parameters to fit (default melanin,hemoglobin,epidermis_mm); the rest are the "
+                                                 "preset's or the flags'")
+    p.add_argument("--model", default=BEST_MODEL, help=f"profile model of the totals ({BEST_MODEL})")
+    p.add_argument("--max-delta-e", type=float, default=2.0, help="refuse a colour farther than this (ΔE2000) "
+                                                                  "from every reachable skin (2)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_match)
+
+
+def _cmd_match(args) -> int:
+    from .physics.models import get_model
+    from .skin.anchors import get_anchor
+    from .skin.match import match_anchor, match_rgb, parse_free
+    from .skin.spectral_profile import skin_total_rgb
+
+    get_model(args.model)
+    if args.rgb_shortcut:
+        raise InputError("matching needs the spectral pipeline", where="--rgb-shortcut")
+    if not (args.max_delta_e > 0):
+        raise InputError(f"must be > 0, got {args.max_delta_e!r}", where="--max-delta-e")
+    settings = colour_settings(args)
+    kind, base, _ = resolve_source(args)
+    if kind != "skin":
+        raise InputError("matching needs skin parameters, not a stack", where="--preset")
+    free = parse_free(args.free)
+    if args.rgb is not None:
+        rgb = parse_floats(args.rgb, "--rgb")
+        if len(rgb) != 3:
+            raise InputError(f"expected three numbers R,G,B, got {args.rgb!r}", where="--rgb")
+        result, rgb_out = match_rgb(rgb, base, settings, free, args.model, args.max_delta_e)
+        target = {"rgb": rgb}
+    else:
+        anchor = get_anchor(args.anchor)
+        result = match_anchor(anchor, base, free, args.model, args.max_delta_e)
+        rgb_out = skin_total_rgb(result.parameters, settings, model=args.model)
+        target = {"anchor": anchor.to_dict()}
+    payload = result.to_dict(rgb_out) | {"target": target, "model": args.model,
+                                         "working_space": settings.working_space}
+
+    def table() -> str:
+        lines = [f"match: ΔE2000 {result.delta_e:.2f} after {result.iterations} iterations, {result.evaluations} "
+                 f"model evaluations "
+                 f"(model {args.model}, {settings.working_space})"]
+        lines += [f"  {k:<24}{v:.6g}" for k, v in result.parameters.to_dict().items()]
+        lines.append("  rgb " + ", ".join(f"{x:.4f}" for x in rgb_out))
+        return "\n".join(lines) + "\n"
+
+    _emit(payload, args.json, table)
+    return 0
+
+
+def _add_maps(sub) -> None:
+    from .physics.models import BEST_MODEL
+
+    p = sub.add_parser("maps", help="melanin and hemoglobin maps from a diffuse albedo texture")
+    p.add_argument("--albedo", required=True, metavar="IMAGE", help="albedo texture (any format OpenImageIO reads)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for melanin.exr and hemoglobin.exr")
+    add_skin_options(p)
+    add_colour_options(p)
+    p.add_argument("--colorspace", default="auto", help="auto (float files linear, others sRGB unless tagged) | "
+                                                        "srgb | linear")
+    p.add_argument("--model", default=BEST_MODEL, help=f"profile model of the table ({BEST_MODEL})")
+    p.add_argument("--reach-delta-e", type=float, default=2.0,
+                   help="a texel farther than this (ΔE2000) from every reachable skin is out of reach (2)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_maps)
+
+
+def _cmd_maps(args) -> int:
+    from .bake.texture_maps import albedo_to_maps
+    from .physics.models import get_model
+
+    get_model(args.model)
+    if args.rgb_shortcut:
+        raise InputError("maps need the spectral pipeline", where="--rgb-shortcut")
+    settings = colour_settings(args)
+    kind, base, _ = resolve_source(args)
+    if kind != "skin":
+        raise InputError("maps need skin parameters, not a stack", where="--preset")
+    report = albedo_to_maps(args.albedo, args.out, base, settings, args.model, args.colorspace, args.reach_delta_e)
+    report["preset"] = args.preset
+
+    def table() -> str:
+        return (f"wrote {report['melanin_map']} and {report['hemoglobin_map']} ({report['width']}×{report['height']})\n"
+                f"reconstruction ΔE2000 median {report['delta_e_median']:.2f}, p95 {report['delta_e_p95']:.2f}; "
+                f"{100 * report['out_of_reach']:.1f} % of texels out of reach (> {report['reach_delta_e']:g}); "
+                f"{report['seconds']:.1f} s\n")
+
+    _emit(report, args.json, table)
+    return 0
+
+
+def _add_anchors(sub) -> None:
+    p = sub.add_parser("anchors", help="measured skin colours the presets are tested against")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_anchors)
+
+
+def _cmd_anchors(args) -> int:
+    from .skin.anchors import load_anchors
+
+    rows = [a.to_dict() for a in load_anchors().values()]
+
+    def table() -> str:
+        out = [f"{'id':<32}{'L*':>7}{'a*':>7}{'b*':>7}{'ITA°':>7}  class, observer, specular"]
+        out += [f"{r['id']:<32}" + "".join(f"{v:7.1f}" for v in r["lab"]) + f"{r['ita']:7.1f}  {r['ita_class']}, "
+                f"{r['observer']}°, {r['specular']}" for r in rows]
+        return "\n".join(out) + "\n"
+
+    _emit(rows, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_render, _add_reference,
-                            _add_bench, _add_accuracy, _add_spectral_error, _add_batch]
+                            _add_bench, _add_accuracy, _add_spectral_error, _add_batch, _add_match, _add_maps, _add_anchors]
 
 
 def build_parser() -> argparse.ArgumentParser:
