@@ -18,8 +18,8 @@ GROUP_NAME = "Multilayer Skin"
 TAG = "mls_generated"
 INPUTS = (
     # name, socket type, default, min, max, description
-    ("Melanin Map", "NodeSocketFloat", 0.5, 0.0, 1.0, "0.5 = the preset's melanin; 0/1 = ÷/× 2^span"),
-    ("Hemoglobin Map", "NodeSocketFloat", 0.5, 0.0, 1.0, "0.5 = the preset's hemoglobin; 0/1 = ÷/× 2^span"),
+    ("Melanin Map", "NodeSocketFloat", 0.5, 0.0, 1.0, "Non-Color 0–1: 0.5 = the preset's melanin, 0 = ¼×, 1 = 4× (×2 per 0.25)"),
+    ("Hemoglobin Map", "NodeSocketFloat", 0.5, 0.0, 1.0, "Non-Color 0–1: 0.5 = the preset's hemoglobin, 0 = ¼×, 1 = 4× (×2 per 0.25)"),
     ("Roughness", "NodeSocketFloat", 0.4, 0.0, 1.0, "specular roughness of the skin surface"),
     ("mm per Unit", "NodeSocketFloat", 1000.0, 1e-6, 1e9, "millimetres per scene unit (1000 for metres)"),
     ("Normal", "NodeSocketVector", None, None, None, "shading normal"),

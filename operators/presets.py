@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import bpy
 
-from ..addon.blender.props import active_material, poll_skin_material
+from ..addon.blender.props import SKIN_KEYS, active_material, poll_skin_material
 from ..addon.errors import InputError
 
-SKIN_KEYS = ("melanin", "melanin_blend", "hemoglobin", "oxygenation", "epidermis_mm", "eta", "anisotropy")
 
 
 def _library():

@@ -38,7 +38,7 @@ def test_register_bake_rebake_unregister(addon, tmp_path):
     with bpy.context.temp_override(material=mat):
         assert bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_ii") == {"FINISHED"}
         assert mat.multilayer_skin.preset == "fitzpatrick_ii"
-        assert mat.multilayer_skin.melanin == pytest.approx(0.006, rel=1e-5)
+        assert mat.multilayer_skin.melanin == pytest.approx(0.01002, rel=1e-5)  # presets/fitzpatrick_ii.toml
         t0 = time.perf_counter()
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
         bake_s = time.perf_counter() - t0
@@ -315,3 +315,42 @@ def test_preset_add_never_overwrites_silently_and_remove_needs_a_user_preset(add
         assert bpy.ops.multilayer_skin.preset_remove.poll()
         assert bpy.ops.multilayer_skin.preset_remove(name="mine") == {"FINISHED"}
         assert not (tmp_path / "user" / "mine.toml").exists()
+
+
+def test_match_colour_and_albedo_maps_operators(addon, tmp_path):
+    """Match Colour fits the material's skin to a colour made by the forward model; Skin Maps from Albedo writes
+    the EXRs and feeds them (Non-Color) to the baked group's map inputs; failures change nothing."""
+    import numpy as np
+    import OpenImageIO as oiio
+    from multilayer_skin.addon.skin.spectral_profile import skin_total_rgb
+
+    mat = bpy.data.materials.new("Skin")
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
+        s = mat.multilayer_skin
+        s.live_update = False
+        s.model = "multipole-ad"  # exact totals in milliseconds: the operator path is under test here
+        truth = s.to_params().replace(melanin=0.03, hemoglobin=0.02)
+        s.match_colour = tuple(skin_total_rgb(truth, model="multipole-ad"))
+        assert bpy.ops.multilayer_skin.match_colour() == {"FINISHED"}
+        assert s.melanin == pytest.approx(0.03, rel=0.03) and s.hemoglobin == pytest.approx(0.02, rel=0.05)
+        assert 0 <= s.match_delta_e < 0.1
+        before = (s.melanin, s.hemoglobin)
+        s.match_colour = (0.05, 0.1, 0.8)
+        with pytest.raises(RuntimeError, match="not a skin colour"):
+            bpy.ops.multilayer_skin.match_colour()
+        assert (s.melanin, s.hemoglobin) == before
+        assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
+        rgb = np.array([[skin_total_rgb(s.to_params(), model="multipole-ad")] * 2] * 2, dtype=np.float32)
+        buf = oiio.ImageBuf(oiio.ImageSpec(2, 2, 3, "float"))
+        buf.set_pixels(oiio.ROI(0, 2, 0, 2, 0, 1, 0, 3), rgb)
+        assert buf.write(str(tmp_path / "albedo.exr"))
+        with pytest.raises(RuntimeError, match="no such file"):
+            bpy.ops.multilayer_skin.albedo_maps(filepath=str(tmp_path / "none.exr"), directory_out=str(tmp_path))
+        assert bpy.ops.multilayer_skin.albedo_maps(filepath=str(tmp_path / "albedo.exr"),
+                                                   directory_out=str(tmp_path / "maps")) == {"FINISHED"}
+    node = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeGroup")
+    for socket in ("Melanin Map", "Hemoglobin Map"):
+        link = node.inputs[socket].links[0]
+        assert link.from_node.image.colorspace_settings.name == "Non-Color"
+        assert Path(link.from_node.image.filepath).parent == tmp_path / "maps"

@@ -29,6 +29,23 @@ def _prop_unless(col, settings, name: str, disabled: bool) -> None:
     sub.prop(settings, name)
 
 
+def _draw_colour(layout, s) -> None:
+    """Match Colour (an eyedropper-friendly colour field) and the albedo → maps operator."""
+    box = layout.box()
+    box.label(text="Colour", icon="EYEDROPPER")
+    row = box.row(align=True)
+    row.prop(s, "match_colour", text="")
+    row.operator("multilayer_skin.match_colour", icon="EYEDROPPER")
+    box.row(align=True).prop(s, "match_free", expand=True)
+    if s.match_delta_e >= 0:
+        box.label(text=f"Last match: ΔE2000 {s.match_delta_e:.2f}")
+    box.operator("multilayer_skin.albedo_maps", icon="IMAGE_DATA")
+    col = box.column(align=True)
+    col.scale_y = 0.8
+    col.label(text="Melanin / Hemoglobin Map inputs: Non-Color, 0–1", icon="INFO")
+    col.label(text="0.5 = this preset, 0 = ¼×, 1 = 4× (×2 per 0.25)")
+
+
 def draw_skin(layout, context) -> None:
     mat = active_material(context)
     if mat is None or not hasattr(mat, "multilayer_skin"):
@@ -43,6 +60,11 @@ def draw_skin(layout, context) -> None:
     _section(layout, s, "Epidermis", "OUTLINER_OB_SURFACE", ("melanin", "melanin_blend", "epidermis_mm"))
     _, col = _section(layout, s, "Dermis", "MOD_THICKNESS", ("hemoglobin", "oxygenation", "dermis_semi_infinite"))
     _prop_unless(col, s, "dermis_mm", s.dermis_semi_infinite)
+    col.prop(s, "dermis_scattering_500")
+    _prop_unless(col, s, "dermis_scattering_power", s.dermis_scattering_500 <= 0)
+    _prop_unless(col, s, "dermis_scattering_scale", s.dermis_scattering_500 > 0)
+    _section(layout, s, "Chromophores", "COLOR", ("carotene_epidermis", "carotene_blood", "bilirubin_blood"))
+    _draw_colour(layout, s)
     _section(layout, s, "Surface", "MATERIAL", ("eta", "anisotropy", "roughness"))
     box, col = _section(layout, s, "Bake", "NODETREE",
                         ("model", "method", "target_version", "max_lobes", "tolerance", "use_scene_units"))

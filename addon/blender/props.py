@@ -55,15 +55,20 @@ def poll_skin_material(cls, context) -> bool:
     return problem is None
 
 
+#: Skin parameters stored one-to-one as properties (dermis_mm is split into a toggle and a thickness).
+SKIN_KEYS = tuple(k for k in PARAMETER_RANGES if k != "dermis_mm")
+#: Parameters Match Colour may fit: (key, label, description).
+FREE_ITEMS = [("melanin", "Melanin", ""), ("hemoglobin", "Hemoglobin", ""),
+              ("melanin_blend", "Eumelanin Share", ""), ("epidermis_mm", "Epidermis", ""),
+              ("oxygenation", "Oxygenation", ""), ("carotene_epidermis", "Carotene", "")]
+
+
 def skin_parameters(settings) -> SkinParameters:
-    return SkinParameters(
-        melanin=settings.melanin, melanin_blend=settings.melanin_blend, hemoglobin=settings.hemoglobin,
-        oxygenation=settings.oxygenation, epidermis_mm=settings.epidermis_mm,
-        dermis_mm=math.inf if settings.dermis_semi_infinite else settings.dermis_mm, eta=settings.eta,
-        anisotropy=settings.anisotropy)
+    values = {k: getattr(settings, k) for k in SKIN_KEYS}
+    return SkinParameters(**values, dermis_mm=math.inf if settings.dermis_semi_infinite else settings.dermis_mm)
 
 
-def _group_node(material):
+def group_node(material):
     from ...nodes.skin_group import find_group
 
     ng = find_group(material)
@@ -88,7 +93,7 @@ def _on_change(self, context) -> None:
         baked = json.loads(self.bake_json)
     except ValueError:
         return
-    node = _group_node(material)
+    node = group_node(material)
     params = baked.get("params") or {}  # None for a stack preset: every change re-bakes
     try:
         now = self.to_params().to_dict()
@@ -173,6 +178,20 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
                              max=1e4, update=_on_change)
     eta: _prop("eta", name="IOR")
     anisotropy: _prop("anisotropy", name="Anisotropy g")
+    dermis_scattering_scale: _prop("dermis_scattering_scale", name="Dermis Scattering ×")
+    carotene_epidermis: _prop("carotene_epidermis", name="Carotene (µmol/L)", precision=3)
+    carotene_blood: _prop("carotene_blood", name="Blood Carotene (µmol/L)", precision=3)
+    bilirubin_blood: _prop("bilirubin_blood", name="Bilirubin (µmol/L)", precision=2)
+    dermis_scattering_500: _prop("dermis_scattering_500", name="Dermis μs′ at 500 nm (1/mm)", precision=3)
+    dermis_scattering_power: _prop("dermis_scattering_power", name="Dermis μs′ Power")
+    match_colour: FloatVectorProperty(name="Match Colour", subtype="COLOR", size=3, min=0.0, max=1.0,
+                                      default=(0.35, 0.24, 0.2),
+                                      description="target total reflectance, linear in the scene's working space "
+                                                  "(use the eyedropper on a reference image)")
+    match_free: EnumProperty(name="Fit", items=FREE_ITEMS, options={"ENUM_FLAG"},
+                             default={"melanin", "hemoglobin", "epidermis_mm"},
+                             description="parameters Match Colour may change (the rest stay)")
+    match_delta_e: FloatProperty(name="Match ΔE2000", default=-1.0, options={"HIDDEN"})
     roughness: FloatProperty(name="Roughness", description="surface specular roughness", default=0.4, min=0.0,
                              max=1.0, subtype="FACTOR", update=_on_change)
     tolerance: FloatProperty(name="Fit Tolerance", description="target max CDF error of the fit (fraction)",
