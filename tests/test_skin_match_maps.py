@@ -247,3 +247,37 @@ def test_maps_of_an_srgb_texture_and_bad_input(tmp_path):
                          "--colorspace")):
         res = cli("maps", *bad)
         assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, res.stderr
+
+
+# ----------------------------------------------------------------------------- rendered check
+@pytest.mark.slow
+def test_group_fed_the_maps_renders_the_texture_colour():
+    """Two texels of a synthetic albedo (skins at known map values) → maps → the baked group with its lookups,
+    fed those map values, rendered in Cycles (total at 20 mm, specular off): the texel's colour comes back
+    within the bake's closed-loop 1.5 %, 4 % for the separable, piecewise-linear lookups and 4 × the render
+    noise. The chain is model-independent, so the fast multipole model keeps the ten lookup bakes short."""
+    pytest.importorskip("bpy")
+    from multilayer_skin.addon.bake.bake import bake
+    from multilayer_skin.addon.bake.lookup import build_lookup
+    from multilayer_skin.addon.bake.texture_maps import invert_texels, params_at, skin_table
+    from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
+
+    model = "multipole"
+    base = load_library(user_directory="/nonexistent-user-dir").get("fitzpatrick_iii").skin
+    texels = [(0.3, 0.7), (0.75, 0.35)]
+    rgb = np.array([[skin_total_rgb(params_at(base, m, h), model=model) for m, h in texels]])
+    result = invert_texels(rgb, skin_table(base, model=model))
+    recovered = list(zip(result.melanin_map[0], result.hemoglobin_map[0]))
+    assert np.allclose(recovered, texels, atol=0.03) and result.out_of_reach == 0.0
+    res = bake(base, "skin", method="RANDOM_WALK_SKIN", max_lobes=1, model=model)
+    lookups = {}
+    for key in ("melanin", "hemoglobin"):
+        lk = build_lookup(base, res, key, model=model)
+        lookups[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
+                        "radius_ratio": lk.radius_ratio.tolist()}
+    for (m, h), target in zip(recovered, rgb[0]):
+        measured, noise = measure_baked_cdf(res.to_json(), [20.0], seeds=(5, 6), samples=256, lookups=lookups,
+                                            maps=(float(m), float(h)))
+        tol = 0.055 * target + 4 * noise[:, 0]
+        print("texel", m, h, "rendered", measured[:, 0], "target", target, "noise", noise[:, 0])
+        assert np.all(np.abs(measured[:, 0] - target) <= tol), (m, h, measured[:, 0], target, noise[:, 0])

@@ -212,18 +212,23 @@ def read_exr_mean(path: str) -> np.ndarray:
     return np.asarray(px, dtype=float)[..., :3].reshape(-1, 3).mean(axis=0)
 
 
-def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 2048):
+def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 2048, lookups: dict | None = None,
+                      maps: tuple[float, float] | None = None):
     """Render a baked Multilayer Skin group with the radial-CDF recipe (1 scene unit = 1 mm).
 
     The group's specular layer is switched off for the measurement (its highlight would land in the
-    camera pixel). Returns (mean CDF (3, n), noise estimate (3, n) from the seed-to-seed spread).
+    camera pixel). ``lookups`` (the bake's lookup curves) and ``maps`` (Melanin Map, Hemoglobin Map values,
+    as a uniform texture would feed them) render a texel of a mapped skin. Returns (mean CDF (3, n), noise
+    estimate (3, n) from the seed-to-seed spread).
     """
     bpy = _bpy()
     from ...nodes.skin_group import apply_to_material
 
     def make():
         mat = bpy.data.materials.new("baked")
-        node = apply_to_material(mat, bake_json, None, 0.4, 1.0)
+        node = apply_to_material(mat, bake_json, lookups, 0.4, 1.0)
+        if maps is not None:
+            node.inputs["Melanin Map"].default_value, node.inputs["Hemoglobin Map"].default_value = maps
         for inner in node.node_tree.nodes:
             if inner.bl_idname == "ShaderNodeBsdfPrincipled":
                 _input(inner, "Specular IOR Level").default_value = 0.0
