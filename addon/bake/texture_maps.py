@@ -90,47 +90,55 @@ def fine_grid(table: SkinTable, points: int = FINE_POINTS) -> tuple[np.ndarray, 
 class MapResult:
     melanin_map: np.ndarray  # (H, W) float32 in [0, 1]
     hemoglobin_map: np.ndarray
-    delta_e: np.ndarray  # (H, W) CIEDE2000 of the reconstruction
+    delta_e: dict  # CIEDE2000 of the reconstruction over texels: median, p95, max
     out_of_reach: float  # share of texels farther than reach_delta_e
     reach_delta_e: float
     distinct_colours: int
     seconds: float
 
     def summary(self) -> dict:
-        return {"texels": int(self.delta_e.size), "distinct_colours": self.distinct_colours,
-                "delta_e_median": float(np.median(self.delta_e)),
-                "delta_e_p95": float(np.percentile(self.delta_e, 95)),
-                "delta_e_max": float(self.delta_e.max()), "out_of_reach": self.out_of_reach,
+        return {"texels": int(self.melanin_map.size), "distinct_colours": self.distinct_colours,
+                "delta_e_median": self.delta_e["median"], "delta_e_p95": self.delta_e["p95"],
+                "delta_e_max": self.delta_e["max"], "out_of_reach": self.out_of_reach,
                 "reach_delta_e": self.reach_delta_e, "seconds": self.seconds}
 
 
-def invert_texels(linear_rgb: np.ndarray, table: SkinTable, texel_space: str | None = None,
-                  reach_delta_e: float = DEFAULT_REACH_DELTA_E) -> MapResult:
-    """Map values of every texel of a linear RGB image (H, W, 3) in ``texel_space`` (default: the table's)."""
+def invert_texels(rgb: np.ndarray, table: SkinTable, texel_space: str | None = None,
+                  reach_delta_e: float = DEFAULT_REACH_DELTA_E, srgb_encoded: bool = False) -> MapResult:
+    """Map values of every texel of an RGB image (H, W, 3) in ``texel_space`` (default: the table's), linear
+    or (``srgb_encoded``) with the sRGB transfer function, decoded per distinct colour."""
     from scipy.spatial import cKDTree
 
     t0 = time.perf_counter()
-    img = np.asarray(linear_rgb, dtype=float)
+    img = np.asarray(rgb, dtype=float)
     if img.ndim != 3 or img.shape[2] != 3:
         raise InputError(f"expected an RGB image, got shape {img.shape}", where="--albedo")
     if not np.all(np.isfinite(img)):
         raise InputError("the texture has NaN or infinite texels", where="--albedo")
     h, w, _ = img.shape
-    q = np.clip(np.rint(np.clip(img.reshape(-1, 3), 0.0, 1.0) * _LEVELS), 0, _LEVELS).astype(np.int64)
+    q = np.rint(np.clip(img.reshape(-1, 3), 0.0, 1.0) * _LEVELS).astype(np.int64)
     packed = (q[:, 0] << 28) | (q[:, 1] << 14) | q[:, 2]
     uniq, inverse = np.unique(packed, return_inverse=True)
     colours = np.stack([(uniq >> 28) & _LEVELS, (uniq >> 14) & _LEVELS, uniq & _LEVELS], axis=1) / _LEVELS
+    if srgb_encoded:
+        colours = srgb_to_linear(colours)
     space = working_space_name(texel_space or table.settings.working_space)
     lab = rgb_to_lab(colours, space, table.settings.illuminant)
     xs, fine_lab = fine_grid(table)
     flat = fine_lab.reshape(-1, 3)
-    _, idx = cKDTree(flat).query(lab, workers=-1)
+    _, idx = cKDTree(flat).query(lab)
     de = colour_module().delta_E(lab, flat[idx], method="CIE 2000")
     mi, hi = np.unravel_index(idx, fine_lab.shape[:2])
-    to_image = lambda v: v[inverse].reshape(h, w)  # noqa: E731 - one use per map
-    de_img = to_image(de)
-    return MapResult(to_image(xs[mi]).astype(np.float32), to_image(xs[hi]).astype(np.float32), de_img,
-                     float(np.mean(de_img > reach_delta_e)), reach_delta_e, int(uniq.size), time.perf_counter() - t0)
+    far = de > reach_delta_e
+    counts = np.bincount(inverse.ravel(), minlength=uniq.size)  # texels per distinct colour
+    order = np.argsort(de)
+    cum = np.cumsum(counts[order])
+    quantile = lambda f: float(de[order][np.searchsorted(cum, f * cum[-1])])  # noqa: E731 - texel-weighted
+    return MapResult(xs[mi][inverse].reshape(h, w).astype(np.float32),
+                     xs[hi][inverse].reshape(h, w).astype(np.float32),
+                     {"median": quantile(0.5), "p95": quantile(0.95), "max": float(de.max())},
+                     float(counts[far].sum() / counts.sum()), reach_delta_e, int(uniq.size),
+                     time.perf_counter() - t0)
 
 
 # ----------------------------------------------------------------------------- image files
@@ -155,7 +163,7 @@ def srgb_to_linear(v: np.ndarray) -> np.ndarray:
 
 
 def read_albedo(path: str | Path, colorspace: str = "auto") -> tuple[np.ndarray, bool]:
-    """(linear RGB (H, W, 3), whether the file was already linear)."""
+    """(RGB (H, W, 3) as stored, whether it is linear; otherwise it is sRGB-encoded)."""
     if colorspace not in COLORSPACES:
         raise InputError(f"must be one of {', '.join(COLORSPACES)}, got {colorspace!r}", where="--colorspace")
     oiio = _oiio()
@@ -173,8 +181,7 @@ def read_albedo(path: str | Path, colorspace: str = "auto") -> tuple[np.ndarray,
         linear = _is_linear(spec, colorspace)
     finally:
         inp.close()
-    px = px.reshape(spec.height, spec.width, 3)
-    return (px if linear else srgb_to_linear(np.clip(px, 0.0, 1.0))), linear
+    return px.reshape(spec.height, spec.width, 3), linear
 
 
 def write_map(path: Path, values: np.ndarray) -> None:
@@ -214,7 +221,7 @@ def albedo_to_maps(albedo: str | Path, out: str | Path, base: SkinParameters, se
     d = check_out_dir(out)
     table = skin_table(base, settings, model)
     texel_space = None if linear else "Linear Rec.709"  # sRGB files carry Rec.709 primaries
-    result = invert_texels(rgb, table, texel_space, reach_delta_e)
+    result = invert_texels(rgb, table, texel_space, reach_delta_e, srgb_encoded=not linear)
     paths = {"melanin_map": d / "melanin.exr", "hemoglobin_map": d / "hemoglobin.exr"}
     write_map(paths["melanin_map"], result.melanin_map)
     write_map(paths["hemoglobin_map"], result.hemoglobin_map)

@@ -242,10 +242,11 @@ class Transport(ProfileModel):
 
     def clear_caches(self):
         from .beam_diffusion import single_scattering_total
-        from .transport import _channel_cached, _totals_slab
+        from .transport import _channel_cached, _phases, _totals_slab
 
         _channel_cached.cache_clear()
         _totals_slab.cache_clear()
+        _phases.cache_clear()
         single_scattering_total.cache_clear()
 
 

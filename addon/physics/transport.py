@@ -353,11 +353,18 @@ def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: fl
                  mu_c: float) -> Interior:
     """:func:`slab` of one layer at one frequency, cached (small: one (1, N, N) set of operators each)."""
     q = quadrature(n_mu, n_phi, mu_c)
-    f, chi = delta_m(g, legendre_order(n_mu, n_phi))
+    f, _ = delta_m(g, legendre_order(n_mu, n_phi))
     ss_m = sigma_s * (1.0 - f)
     st_m = sa + ss_m
     a = (st_m + 1j * k * q.sx[None, :]) / q.mu[None, :]
-    return Interior.of(slab(a, st_m, ss_m, phase_matrices(q, chi), q, thickness_mm))
+    return Interior.of(slab(a, st_m, ss_m, _phases(n_mu, n_phi, mu_c, g), q, thickness_mm))
+
+
+@lru_cache(maxsize=256)
+def _phases(n_mu: int, n_phi: int, mu_c: float, g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`phase_matrices` of the δ-M-scaled Henyey–Greenstein g on that quadrature (cached: skin layers
+    share one g, so every channel and layer reuses it)."""
+    return phase_matrices(quadrature(n_mu, n_phi, mu_c), delta_m(g, legendre_order(n_mu, n_phi))[1])
 
 
 def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
@@ -382,10 +389,10 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     ss = None
     for i, layer in enumerate(stack.layers):
         sa, sigma_s, g = layer.scattering(c)
-        f, chi = delta_m(g, order)
+        f, _ = delta_m(g, order)
         ss_m = sigma_s * (1.0 - f)
         st_m = sa + ss_m
-        phases = phase_matrices(q, chi)
+        phases = _phases(n_mu, n_phi, mu_c, g)
         a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
         if k.size == 1:  # totals: a skin table varies one layer at a time, so the other's operators are reused
             part = _totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c)
