@@ -2,8 +2,10 @@
 
     .venv/bin/python scripts/skin_tone_swatches.py
 
-Each tile: the preset's colour as its anchor's instrument sees it (left) and the measured mean (right),
-both converted from CIELAB (the anchor's observer, D65) to sRGB for display.
+Each tile, left to right: the preset's colour as its anchor's instrument sees it (its spectrum), what Cycles
+renders of the preset's bake (the baked Multilayer Skin group, specular layer off, total reflectance at
+20 mm by the CDF harness of ``addon/blender/cycles_harness.py``, seen through the same Fresnel term), and the
+measured mean. Needs pip bpy (about a minute: one bake and two 4 × 4 px renders per preset).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from multilayer_skin.addon.skin.colour_pipeline import OBSERVERS, colour_module
 from multilayer_skin.addon.skin.presets import load_library
 
 ROOT = Path(__file__).resolve().parents[1]
-TILE = 96
+TILE = 64
 
 
 def lab_to_srgb(lab, observer: int) -> np.ndarray:
@@ -28,24 +30,48 @@ def lab_to_srgb(lab, observer: int) -> np.ndarray:
     return np.clip(colour.XYZ_to_sRGB(xyz, white), 0.0, 1.0)
 
 
+def linear_to_srgb(rgb) -> np.ndarray:
+    return np.clip(colour_module().models.eotf_inverse_sRGB(np.clip(np.asarray(rgb, float), 0.0, 1.0)), 0.0, 1.0)
+
+
+def rendered_rgb(skin) -> np.ndarray:
+    """Total reflectance Cycles renders for the preset's bake (linear Rec.709, specular off)."""
+    from multilayer_skin.addon.bake.bake import bake
+    from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
+
+    res = bake(skin, "skin")
+    measured, _ = measure_baked_cdf(res.to_json(), [20.0], seeds=(1, 2), samples=1024)
+    return measured[:, 0]
+
+
 def main() -> int:
     import OpenImageIO as oiio
 
+    from multilayer_skin.addon.skin.anchors import surface_fresnel
+    from multilayer_skin.addon.skin.colour_pipeline import delta_e2000
+    from multilayer_skin.addon.skin.spectral_profile import skin_total_rgb
+
     lib = load_library(user_directory="/nonexistent-user-dir")
     skins = [p for p in lib.presets.values() if p.kind == "skin" and p.anchor]
-    img = np.zeros((TILE, TILE * 2 * len(skins) + 8 * (len(skins) - 1), 3), np.float32) + 1.0
+    img = np.zeros((TILE, TILE * 3 * len(skins) + 8 * (len(skins) - 1), 3), np.float32) + 1.0
     rows = ["| preset | anchor (measured) | measured L\\*a\\*b\\* | preset L\\*a\\*b\\* | ITA° (class) | ΔE2000 | "
-            "melanin | blood | epidermis (mm) |", "|---|---|---|---|---|---|---|---|---|"]
+            "Cycles render vs preset ΔE2000 | melanin | blood | epidermis (mm) |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for i, p in enumerate(skins):
         anchor = get_anchor(p.anchor)
         lab = skin_lab(p.skin, anchor)
-        x = i * (2 * TILE + 8)
+        f0 = surface_fresnel(p.skin.eta)
+        seen = lambda rgb: (1 - f0) * np.asarray(rgb) + (f0 if anchor.specular_included else 0.0)  # noqa: E731
+        rendered, model_rgb = seen(rendered_rgb(p.skin)), seen(skin_total_rgb(p.skin))
+        x = i * (3 * TILE + 8)
         img[:, x:x + TILE] = lab_to_srgb(lab, anchor.observer)
-        img[:, x + TILE:x + 2 * TILE] = lab_to_srgb(anchor.lab, anchor.observer)
+        img[:, x + TILE:x + 2 * TILE] = linear_to_srgb(rendered)
+        img[:, x + 2 * TILE:x + 3 * TILE] = lab_to_srgb(anchor.lab, anchor.observer)
+        de_render = float(delta_e2000(rendered, model_rgb))
         ita = ita_degrees(lab[0], lab[2])
         rows.append(f"| `{p.name}` | {anchor.label} (`{anchor.id}`) | "
                     + ", ".join(f"{v:.1f}" for v in anchor.lab) + " | " + ", ".join(f"{v:.1f}" for v in lab)
-                    + f" | {ita:.1f} ({ita_class(ita)}) | {delta_e_lab(lab, anchor.lab):.2f} | "
+                    + f" | {ita:.1f} ({ita_class(ita)}) | {delta_e_lab(lab, anchor.lab):.2f} | {de_render:.2f} | "
                     f"{p.skin.melanin:.4f} | {p.skin.hemoglobin:.4f} | {p.skin.epidermis_mm:.3f} |")
     out = ROOT / "docs" / "skin_tones.png"
     h, w, _ = img.shape
