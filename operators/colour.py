@@ -1,22 +1,20 @@
 """Colour operators: Match Colour (colour → skin parameters) and Skin Maps from Albedo (Blender only).
 
-From the UI both run their computation in a worker thread (inputs read on the main thread first) and
-poll it from a modal timer, so Blender stays responsive (Esc cancels); the result is applied on the
-main thread in one undo step. ``execute`` (scripts, background mode) runs synchronously.
+From the UI both run their computation in the add-on's worker thread (inputs read on the main thread
+first) and write the result on the main thread when it is done, in one undo step; Esc cancels. ``execute``
+(scripts, background mode) runs synchronously.
 """
 
 from __future__ import annotations
 
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor
-from pathlib import Path
 
 import bpy
 
-from ..addon.blender.props import FREE_ITEMS, active_material, poll_skin_material
+from ..addon.blender.background import run_in_background
+from ..addon.blender.props import FREE_ITEMS, active_material, group_node, poll_skin_material
 from ..addon.skin.match import DEFAULT_FREE
-
-_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="multilayer_skin")
+from .background import Background, interactive
 
 
 def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str,
@@ -43,19 +41,15 @@ def apply_parameters(material, params) -> None:
     s.live_update = False
     try:
         for key, value in params.to_dict().items():
-            if key == "dermis_mm":
-                continue
-            setattr(s, key, value)
+            if key != "dermis_mm":
+                setattr(s, key, value)
     finally:
         s.live_update = live
 
 
 def link_maps(material, report: dict) -> list[str]:
     """Load the two EXRs (Non-Color) and feed them to the skin group's map inputs; returns what it did."""
-    from ..addon.blender.props import group_node
-
-    done = []
-    images = {}
+    done, images = [], {}
     for key, socket in (("melanin_map", "Melanin Map"), ("hemoglobin_map", "Hemoglobin Map")):
         img = bpy.data.images.load(report[key], check_existing=True)
         img.reload()
@@ -76,54 +70,7 @@ def link_maps(material, report: dict) -> list[str]:
     return done
 
 
-class _Background:
-    """Modal polling of one future; subclasses start it in ``_start`` and apply it in ``_done``."""
-
-    _future: Future | None = None
-    _timer = None
-
-    def _begin(self, context, future: Future, what: str):
-        self._future = future
-        self._cancel_event = getattr(self, "_cancel_event", None)
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.2, window=context.window)
-        wm.modal_handler_add(self)
-        context.workspace.status_text_set(f"Multilayer Skin: {what} (Esc cancels)")
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-        context.workspace.status_text_set(None)
-
-    def cancel(self, context):
-        if self._cancel_event is not None:
-            self._cancel_event.set()
-        self._end(context)
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            self.cancel(context)
-            self.report({"WARNING"}, f"{self.bl_label} cancelled; nothing changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER" or not self._future.done():
-            return {"PASS_THROUGH"}
-        self._end(context)
-        try:
-            result = self._future.result()
-        except Exception as exc:  # noqa: BLE001 - reported; nothing was written
-            self.report({"ERROR"}, f"{self.bl_label} failed, material unchanged: {exc}")
-            return {"CANCELLED"}
-        mat = bpy.data.materials.get(self._material)
-        if mat is None:
-            self.report({"ERROR"}, f"material '{self._material}' is gone")
-            return {"CANCELLED"}
-        self._done(context, mat, result)
-        return {"FINISHED"}
-
-
-class MLS_OT_match_colour(_Background, bpy.types.Operator):
+class MLS_OT_match_colour(Background, bpy.types.Operator):
     """Find skin parameters whose total reflectance matches the Match Colour (linear, scene working space)"""
 
     bl_idname = "multilayer_skin.match_colour"
@@ -150,17 +97,18 @@ class MLS_OT_match_colour(_Background, bpy.types.Operator):
         except Exception as exc:  # noqa: BLE001 - reported; nothing was written
             self.report({"ERROR"}, f"Match failed, material unchanged: {exc}")
             return {"CANCELLED"}
-        self._done(context, bpy.data.materials[self._material], result)
+        self.finish(context, bpy.data.materials[self._material], result)
         return {"FINISHED"}
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        if not interactive(context):
             return self.execute(context)
-        self._cancel_event = threading.Event()
-        return self._begin(context, _POOL.submit(run_match, *self._inputs(context), self._cancel_event),
-                           "matching colour")
+        cancel = threading.Event()
+        inputs = self._inputs(context)
+        return self.begin(context, run_in_background(run_match, *inputs, cancel), "matching colour", self._material,
+                          cancel)
 
-    def _done(self, context, mat, result):
+    def finish(self, context, mat, result):
         match, _ = result
         apply_parameters(mat, match.parameters)
         mat.multilayer_skin.match_delta_e = match.delta_e
@@ -168,7 +116,7 @@ class MLS_OT_match_colour(_Background, bpy.types.Operator):
                               f"({', '.join(match.free)}); bake to update the shader")
 
 
-class MLS_OT_albedo_maps(_Background, bpy.types.Operator):
+class MLS_OT_albedo_maps(Background, bpy.types.Operator):
     """Invert a diffuse albedo texture into Melanin and Hemoglobin maps for the skin group (EXR, Non-Color)"""
 
     bl_idname = "multilayer_skin.albedo_maps"
@@ -189,8 +137,8 @@ class MLS_OT_albedo_maps(_Background, bpy.types.Operator):
         mat = active_material(context)
         s = mat.multilayer_skin
         self._material = mat.name
-        return s.to_params(), s.model, bpy.path.abspath(self.filepath), bpy.path.abspath(self.directory_out), \
-            working_space()
+        return (s.to_params(), s.model, bpy.path.abspath(self.filepath), bpy.path.abspath(self.directory_out),
+                working_space())
 
     def invoke(self, context, event):
         if not self.filepath:  # choose the texture first; the file browser then calls execute
@@ -200,18 +148,18 @@ class MLS_OT_albedo_maps(_Background, bpy.types.Operator):
 
     def execute(self, context):
         inputs = self._inputs(context)
-        if not bpy.app.background and context.window is not None:
-            self._cancel_event = None
-            return self._begin(context, _POOL.submit(run_maps, *inputs), "inverting the albedo texture")
+        if interactive(context):
+            return self.begin(context, run_in_background(run_maps, *inputs), "inverting the albedo texture",
+                              self._material)
         try:  # synchronous: background mode and scripts
             report = run_maps(*inputs)
         except Exception as exc:  # noqa: BLE001 - reported; nothing was written
             self.report({"ERROR"}, f"Maps failed, material unchanged: {exc}")
             return {"CANCELLED"}
-        self._done(context, bpy.data.materials[self._material], report)
+        self.finish(context, bpy.data.materials[self._material], report)
         return {"FINISHED"}
 
-    def _done(self, context, mat, report):
+    def finish(self, context, mat, report):
         linked = link_maps(mat, report)
         self.report({"INFO"}, f"Maps: ΔE2000 median {report['delta_e_median']:.2f}, p95 {report['delta_e_p95']:.2f}, "
                               f"{100 * report['out_of_reach']:.1f} % out of reach; {', '.join(linked)}")

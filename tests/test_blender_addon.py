@@ -287,12 +287,51 @@ def test_live_update_is_a_trailing_debounce(addon, monkeypatch):
     assert wait is not None and 0 < wait <= props.DEBOUNCE_S  # still inside the quiet time: waits again
     assert mat.multilayer_skin.bake_hash != parameter_hash(mat.multilayer_skin)
     props._LAST_CHANGE[mat.name] -= 10 * props.DEBOUNCE_S  # the drag ended long ago
-    assert timers[0]() is None
+    t0 = time.perf_counter()
+    assert timers[0]() is None  # hands the bake to the worker thread and returns at once
+    assert time.perf_counter() - t0 < 0.5 and len(timers) == 2  # a poll timer writes it when it is done
+    assert mat.multilayer_skin.bake_hash != parameter_hash(mat.multilayer_skin)  # not written yet
+    _drain(timers[1])
     assert mat.multilayer_skin.bake_hash == parameter_hash(mat.multilayer_skin)
     assert json.loads(mat.multilayer_skin.bake_json)["params"]["eta"] == pytest.approx(1.36)
     stack = _baked("Milk", "wholemilk")
     stack.multilayer_skin.live_update = True
     stack.multilayer_skin.roughness = 0.3  # used to raise AttributeError (params is None for stack presets)
+
+
+def _drain(timer, limit_s: float = 300.0) -> None:
+    """Call a bpy.app.timers function the way Blender would until it unregisters itself."""
+    deadline = time.monotonic() + limit_s
+    while (wait := timer()) is not None:
+        assert time.monotonic() < deadline, "the background bake never finished"
+        time.sleep(wait)
+
+
+def test_live_update_keeps_the_map_lookups_and_tracks_every_parameter(addon, monkeypatch):
+    """A material baked with lookups (a texture may drive Melanin Map / Hemoglobin Map) keeps them when live
+    update re-bakes it; the new chromophores mark the bake stale like every other parameter."""
+    from multilayer_skin.addon.blender import props
+    from multilayer_skin.addon.blender.material_bake import parameter_hash
+
+    timers = []
+    monkeypatch.setattr(bpy.app.timers, "register", lambda fn, first_interval=0.0: timers.append(fn))
+    mat = bpy.data.materials.new("Mapped")
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
+        s = mat.multilayer_skin
+        s.live_update = False
+        s.model = "multipole"  # the lookups' ten bakes in seconds; the path under test is the same
+        assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
+    assert json.loads(s.bake_json)["lookups"]
+    s.live_update = True
+    before = parameter_hash(s)
+    s.carotene_epidermis = 2.0
+    assert parameter_hash(s) != before and len(timers) == 1
+    props._LAST_CHANGE[mat.name] -= 10 * props.DEBOUNCE_S
+    assert timers[0]() is None
+    _drain(timers[1])
+    rec = json.loads(s.bake_json)
+    assert rec["lookups"] and rec["params"]["carotene_epidermis"] == 2.0 and s.bake_hash == parameter_hash(s)
 
 
 def test_preset_add_never_overwrites_silently_and_remove_needs_a_user_preset(addon, tmp_path, monkeypatch):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -15,10 +16,11 @@ EXTENSION_PACKAGE = __name__.rsplit(".addon.", 1)[0]
 
 def parameter_hash(settings) -> str:
     """Hash of every setting a bake depends on (the panel compares it with the last bake's to show "stale")."""
-    data = {k: getattr(settings, k) for k in ("preset", "melanin", "melanin_blend", "hemoglobin", "oxygenation",
-                                              "epidermis_mm", "dermis_semi_infinite", "dermis_mm", "eta",
-                                              "anisotropy", "tolerance", "max_lobes", "model", "method",
-                                              "target_version", "roughness")}
+    from ..skin.parameters import PARAMETER_RANGES
+
+    keys = ["preset", "dermis_semi_infinite", "dermis_mm", *(k for k in PARAMETER_RANGES if k != "dermis_mm"),
+            "tolerance", "max_lobes", "model", "method", "target_version", "roughness"]
+    data = {k: getattr(settings, k) for k in keys}
     return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -59,31 +61,78 @@ def user_preset_dir():
         return user_dir()
 
 
-def bake_material(material, lookups: bool = True, scene=None, progress=None) -> dict:
-    """Bake and write the node group. Everything is computed before any datablock changes; if writing
-    fails the previous group is restored, so a failed bake leaves the material as it was."""
-    from ...nodes.skin_group import apply_to_material, find_group, group_name, other_users, scene_mm_per_unit
-    from ..bake.bake import bake
-    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
-    from ..skin.spectral_profile import ColourSettings
+@dataclass(frozen=True)
+class BakeInputs:
+    """Everything a bake reads from Blender, taken on the main thread so :func:`compute_bake` can run in a
+    worker thread (bpy data is not thread-safe)."""
+
+    material: str
+    kind: str
+    source: object  # SkinParameters or Stack
+    method: str | None
+    max_lobes: int
+    tolerance: float
+    blender_version: str
+    model: str
+    working_space: str
+    lookups: bool
+    mm_per_unit: float
+    roughness: float
+    hash: str
+
+
+def bake_inputs(material, lookups: bool = True, scene=None) -> BakeInputs:
+    """Snapshot of the material's settings for one bake (main thread)."""
+    from ...nodes.skin_group import scene_mm_per_unit
 
     scene = scene or bpy.context.scene
     s = material.multilayer_skin
     kind, source = source_of(s)
-    settings = ColourSettings(working_space=working_space())
-    kw = {"blender_version": target_version(s), "model": s.model, "settings": settings}
-    res = bake(source, kind, method=None if s.method == "AUTO" else s.method, max_lobes=s.max_lobes,
-               tolerance=s.tolerance, **kw)
+    mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
+    return BakeInputs(material.name, kind, source, None if s.method == "AUTO" else s.method, s.max_lobes,
+                      s.tolerance, target_version(s), s.model, working_space(), lookups and kind == "skin", mmpu,
+                      s.roughness, parameter_hash(s))
+
+
+@dataclass
+class BakeOutput:
+    result: object  # BakeResult
+    lookups: dict | None
+
+
+def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
+    """The physics of a bake: fit, then the melanin and hemoglobin lookups (pure Python, no bpy; any thread).
+    ``progress(fraction)`` is called between steps; ``cancel`` (a threading.Event) stops between them."""
+    from ..bake.bake import bake
+    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
+    from ..errors import InputError
+    from ..skin.spectral_profile import ColourSettings
+
+    kw = {"blender_version": inp.blender_version, "model": inp.model,
+          "settings": ColourSettings(working_space=inp.working_space)}
+    res = bake(inp.source, inp.kind, method=inp.method, max_lobes=inp.max_lobes, tolerance=inp.tolerance, **kw)
     lk_json = None
-    if lookups and kind == "skin":
+    if inp.lookups:
         lk_json = {}
         for i, key in enumerate(("melanin", "hemoglobin")):
+            if cancel is not None and cancel.is_set():
+                raise InputError("cancelled", where="bake")
             if progress:
-                progress(0.3 + 0.3 * i)
-            lk = build_lookup(source, res, key, DEFAULT_POINTS, DEFAULT_SPAN, **kw)
+                progress(0.3 + 0.35 * i)
+            lk = build_lookup(inp.source, res, key, DEFAULT_POINTS, DEFAULT_SPAN, **kw)
             lk_json[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
                             "radius_ratio": lk.radius_ratio.tolist()}
-    mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
+    return BakeOutput(res, lk_json)
+
+
+def write_bake(material, inp: BakeInputs, out: BakeOutput) -> dict:
+    """Write a computed bake into the material's node group (main thread). If writing fails the previous
+    group is restored, so a failed bake leaves the material as it was."""
+    from ...nodes.skin_group import apply_to_material, find_group, group_name, other_users
+    from ..bake.lookup import DEFAULT_SPAN
+
+    s = material.multilayer_skin
+    res, lk_json = out.result, out.lookups
     if bpy.app.version < (5, 0, 0) and (material.node_tree is None or not material.use_nodes):
         material.use_nodes = True  # Blender 4.x materials can be node-less (5.x always has nodes)
     nt = material.node_tree
@@ -99,7 +148,7 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
             work = old.copy()
             for n in mine:
                 n.node_tree = work
-        apply_to_material(material, res.to_json(), lk_json, s.roughness, mmpu, notes=notes)
+        apply_to_material(material, res.to_json(), lk_json, inp.roughness, inp.mm_per_unit, notes=notes)
     except Exception:
         for n in [n for n in nt.nodes if n.name not in nodes_before]:
             nt.nodes.remove(n)
@@ -116,10 +165,17 @@ def bake_material(material, lookups: bool = True, scene=None, progress=None) -> 
     find_group(material).name = group_name(material)
     record = res.to_json()
     record["warnings"] = list(record.get("warnings", [])) + notes
-    record.update({"params": source.to_dict() if kind == "skin" else None, "lookups": bool(lk_json),
-                   "span": DEFAULT_SPAN, "mm_per_unit": mmpu})
+    record.update({"params": inp.source.to_dict() if inp.kind == "skin" else None, "lookups": bool(lk_json),
+                   "span": DEFAULT_SPAN, "mm_per_unit": inp.mm_per_unit})
     s.bake_json = json.dumps(record)
-    s.bake_hash = parameter_hash(s)
+    s.bake_hash = inp.hash
     s.swatch = tuple(float(np.clip(x, 0, 1)) for x in res.target_R_total)
     s.last_error = ""
     return record
+
+
+def bake_material(material, lookups: bool = True, scene=None, progress=None) -> dict:
+    """Bake and write the node group, synchronously (scripts, background mode). Everything is computed
+    before any datablock changes; a failed bake leaves the material as it was."""
+    inp = bake_inputs(material, lookups, scene)
+    return write_bake(material, inp, compute_bake(inp, progress))

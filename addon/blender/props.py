@@ -121,6 +121,17 @@ DEBOUNCE_S = 0.4
 _LAST_CHANGE: dict[str, float] = {}
 
 
+def _redraw() -> None:
+    for window in getattr(bpy.context.window_manager, "windows", []):  # show the new values
+        for area in window.screen.areas:
+            if area.type in {"PROPERTIES", "NODE_EDITOR"}:
+                area.tag_redraw()
+
+
+#: Seconds between polls of a live re-bake running in the worker thread.
+POLL_S = 0.1
+
+
 def _schedule_rebake(name: str) -> None:
     _LAST_CHANGE[name] = time.monotonic()
     if name in _PENDING:
@@ -128,29 +139,61 @@ def _schedule_rebake(name: str) -> None:
     _PENDING.add(name)
 
     def run():
-        from .material_bake import bake_material, parameter_hash
+        from .background import submit
+        from .material_bake import bake_inputs, parameter_hash
 
         wait = DEBOUNCE_S - (time.monotonic() - _LAST_CHANGE.get(name, 0.0))
         if wait > 1e-3:
             return wait  # changed again meanwhile: run again after the remaining quiet time
-        _PENDING.discard(name)
         mat = bpy.data.materials.get(name)
         if mat is None:
+            _PENDING.discard(name)
             return None
         settings = mat.multilayer_skin
         if settings.bake_hash == parameter_hash(settings):
+            _PENDING.discard(name)
             return None
         try:
-            bake_material(mat, lookups=False)
-        except Exception as exc:  # keep the UI alive; the panel shows the error
+            previous = json.loads(settings.bake_json) if settings.bake_json else {}
+        except ValueError:
+            previous = {}
+        try:  # keep the map lookups a texture may be driving (computed in the worker thread)
+            inputs = bake_inputs(mat, lookups=bool(previous.get("lookups")))
+        except Exception as exc:  # noqa: BLE001 - keep the UI alive; the panel shows the error
             settings.last_error = str(exc)
-        for window in getattr(bpy.context.window_manager, "windows", []):  # show the new values
-            for area in window.screen.areas:
-                if area.type in {"PROPERTIES", "NODE_EDITOR"}:
-                    area.tag_redraw()
+            _PENDING.discard(name)
+            return None
+        future = submit(inputs)
+        bpy.app.timers.register(lambda: _finish_rebake(name, inputs, future), first_interval=POLL_S)
         return None
 
     bpy.app.timers.register(run, first_interval=DEBOUNCE_S)
+
+
+def _finish_rebake(name: str, inputs, future):
+    """Poll a live re-bake; write it on the main thread in its own undo step when it is done."""
+    from .material_bake import parameter_hash, write_bake
+
+    if not future.done():
+        return POLL_S
+    _PENDING.discard(name)
+    mat = bpy.data.materials.get(name)
+    if mat is None:
+        return None
+    settings = mat.multilayer_skin
+    try:
+        write_bake(mat, inputs, future.result())
+    except Exception as exc:  # noqa: BLE001 - keep the UI alive; the panel shows the error
+        settings.last_error = str(exc)
+    else:
+        try:
+            bpy.ops.ed.undo_push(message="Multilayer Skin: live re-bake")
+        except RuntimeError:  # no window context (background mode)
+            pass
+    if settings.live_update and settings.bake_hash != parameter_hash(settings):
+        _schedule_rebake(name)  # changed while it baked: bake the newest values too
+    _redraw()
+    return None
 
 
 def _prop(key: str, **kw):

@@ -1,0 +1,24 @@
+"""One worker thread for the add-on's heavy work (bakes, matches, maps), off Blender's main thread.
+
+Callers read everything from bpy on the main thread first (bpy data is not thread-safe), submit a pure
+Python function here, poll the future from a timer or a modal operator, and write the result back on the
+main thread. One worker: two heavy jobs never compete for the cores, and they run in order.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future, ThreadPoolExecutor
+
+_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="multilayer_skin")
+
+
+def run_in_background(fn, *args, **kwargs) -> Future:
+    """``fn(*args, **kwargs)`` in the worker thread."""
+    return _POOL.submit(fn, *args, **kwargs)
+
+
+def submit(inputs, progress=None, cancel=None) -> Future:
+    """:func:`.material_bake.compute_bake` of ``inputs`` in the worker thread."""
+    from .material_bake import compute_bake
+
+    return run_in_background(compute_bake, inputs, progress, cancel)
