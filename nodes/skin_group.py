@@ -24,6 +24,7 @@ INPUTS = (
     ("mm per Unit", "NodeSocketFloat", 1000.0, 1e-6, 1e9, "millimetres per scene unit (1000 for metres)"),
     ("Normal", "NodeSocketVector", None, None, None, "shading normal"),
 )
+FACTOR_INPUTS = ("Melanin Map", "Hemoglobin Map", "Roughness")
 
 
 def _bpy():
@@ -42,6 +43,12 @@ def ensure_interface(ng) -> None:
                 s.default_value, s.min_value, s.max_value = default, lo, hi
             if name == "Normal":
                 s.hide_value = True
+    for item in ng.interface.items_tree:  # 0–1 inputs are Factor sliders (also on groups made before)
+        if item.item_type == "SOCKET" and item.in_out == "INPUT" and item.name in FACTOR_INPUTS:
+            try:
+                item.subtype = "FACTOR"
+            except (AttributeError, TypeError):  # a Blender whose interface sockets have no subtype
+                pass
     if ("Shader", "OUTPUT") not in have:
         ng.interface.new_socket(name="Shader", in_out="OUTPUT", socket_type="NodeSocketShader")
 

@@ -8,20 +8,28 @@ import json
 import bpy
 from bpy_extras.io_utils import ExportHelper
 
+from ..addon.blender.background import run_in_background
 from ..addon.blender.props import active_material, poll_skin_material
+from .background import Background, interactive
 
 
 def profile_export(settings, path: str, fmt: str) -> dict:
-    from ..addon.bake.gaussians import fit_gaussians
+    """Synchronous export of a material's settings (main thread)."""
     from ..addon.blender.material_bake import working_space
+
+    return write_profile(settings.to_params(), working_space(), path, fmt)
+
+
+def write_profile(params, space: str, path: str, fmt: str) -> dict:
+    """Compute the profile and its Gaussian fit and write them (pure Python: runs in the worker thread)."""
+    from ..addon.bake.gaussians import fit_gaussians
     from ..addon.physics.models import BEST_MODEL
     from ..addon.skin.spectral_profile import ColourSettings, skin_profile
 
-    prof, _ = skin_profile(settings.to_params(), settings=ColourSettings(working_space=working_space()),
-                           model=BEST_MODEL)
+    prof, _ = skin_profile(params, settings=ColourSettings(working_space=space), model=BEST_MODEL)
     fits = {ch: fit_gaussians(prof.r_mm, prof.R[c]) for c, ch in enumerate("RGB")}
     data = {"r_mm": prof.r_mm.tolist(), "R": {ch: prof.R[c].tolist() for c, ch in enumerate("RGB")},
-            "R_total": prof.R_total.tolist(), "model": BEST_MODEL, "working_space": working_space(),
+            "R_total": prof.R_total.tolist(), "model": BEST_MODEL, "working_space": space,
             "units": "R in 1/mm², per unit entering flux", "sum_of_gaussians": fits}
     with open(path, "w", newline="", encoding="utf-8") as f:
         if fmt == "CSV":
@@ -36,7 +44,7 @@ def profile_export(settings, path: str, fmt: str) -> dict:
     return data
 
 
-class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
+class MLS_OT_export_profile(Background, bpy.types.Operator, ExportHelper):
     """Export the skin's radial profile and a sum-of-Gaussians fit for real-time engines"""
 
     bl_idname = "multilayer_skin.export_profile"
@@ -56,6 +64,13 @@ class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
         path = self.filepath
         if self.format == "CSV" and path.endswith(".json"):
             path = path[:-5] + ".csv"
+        self._path = path
+        if interactive(context):  # the transport profile takes seconds: compute and write in the worker
+            from ..addon.blender.material_bake import working_space
+
+            future = run_in_background(write_profile, mat.multilayer_skin.to_params(), working_space(), path,
+                                       self.format)
+            return self.begin(context, future, f"exporting the profile to {path}", mat.name)
         try:
             profile_export(mat.multilayer_skin, path, self.format)
         except OSError as exc:
@@ -63,6 +78,9 @@ class MLS_OT_export_profile(bpy.types.Operator, ExportHelper):
             return {"CANCELLED"}
         self.report({"INFO"}, f"Wrote {path}")
         return {"FINISHED"}
+
+    def finish(self, context, mat, result):
+        self.report({"INFO"}, f"Wrote {self._path}")
 
 
 CLASSES = (MLS_OT_export_profile,)

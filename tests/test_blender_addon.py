@@ -393,3 +393,13 @@ def test_match_colour_and_albedo_maps_operators(addon, tmp_path):
         link = node.inputs[socket].links[0]
         assert link.from_node.image.colorspace_settings.name == "Non-Color"
         assert Path(link.from_node.image.filepath).parent == tmp_path / "maps"
+
+
+def test_map_inputs_are_factor_sockets_documented_non_color(addon):
+    mat = _baked("Skin", "fitzpatrick_iii")
+    from multilayer_skin.nodes.skin_group import find_group
+
+    items = {i.name: i for i in find_group(mat).interface.items_tree if i.item_type == "SOCKET"}
+    for name in ("Melanin Map", "Hemoglobin Map"):
+        assert items[name].subtype == "FACTOR" and (items[name].min_value, items[name].max_value) == (0.0, 1.0)
+        assert "Non-Color" in items[name].description and "4×" in items[name].description

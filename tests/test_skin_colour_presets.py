@@ -211,6 +211,15 @@ def test_user_preset_shadows_builtin_with_notice(tmp_path):
     assert any("shadows" in n and "fitzpatrick_iii" in n for n in library.notices)
 
 
+def test_broken_user_preset_is_skipped_with_a_notice(tmp_path):
+    (tmp_path / "mine.toml").write_text(GOOD)
+    (tmp_path / "bad.toml").write_text(GOOD.replace("mine", "bad").replace("melanin = 0.1", "melanin = 9"))
+    library = load_library(tmp_path)
+    assert library.get("mine").origin == "user" and "bad" not in library.presets
+    assert "fitzpatrick_iii" in library.presets  # every built-in still there
+    assert any("bad.toml" in n and "melanin" in n for n in library.notices)
+
+
 def test_unknown_preset_lists_available():
     with pytest.raises(InputError, match="unknown preset 'nope'.*fitzpatrick_iii"):
         lib().get("nope")

@@ -17,6 +17,8 @@ def _section(layout, settings, title: str, icon: str, props) -> tuple:
     box = layout.box()
     box.label(text=title, icon=icon)
     col = box.column(align=True)
+    col.use_property_split = True  # label left, value right (Blender's layout convention)
+    col.use_property_decorate = False
     for name in props:
         col.prop(settings, name)
     return box, col
@@ -52,6 +54,9 @@ def draw_skin(layout, context) -> None:
         layout.label(text="No material")
         return
     s = mat.multilayer_skin
+    engine = getattr(getattr(context, "scene", None), "render", None)
+    if engine is not None and engine.engine != "CYCLES":
+        layout.label(text="The bake targets Cycles; this engine renders its own approximation", icon="INFO")
     row = layout.row(align=True)
     row.menu("MLS_MT_presets", text=s.preset or "Presets")
     row.operator("multilayer_skin.preset_add", text="", icon="ADD")

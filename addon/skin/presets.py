@@ -210,7 +210,8 @@ class PresetLibrary:
 
 
 def load_library(user_directory: str | Path | None = None, builtin_directory: str | Path = BUILTIN_DIR) -> PresetLibrary:
-    """Built-in presets, then user presets (shadowing built-ins of the same name, with a notice)."""
+    """Built-in presets, then user presets (shadowing built-ins of the same name, with a notice). A broken
+    user preset is skipped with a notice naming the file and the reason; a broken built-in one is an error."""
     presets: dict[str, Preset] = {}
     for path in sorted(Path(builtin_directory).glob("*.toml")):
         p = load_preset_file(path, "builtin")
@@ -219,7 +220,11 @@ def load_library(user_directory: str | Path | None = None, builtin_directory: st
     udir = Path(user_directory) if user_directory is not None else user_dir()
     if udir.is_dir():
         for path in sorted(udir.glob("*.toml")):
-            p = load_preset_file(path, "user")
+            try:
+                p = load_preset_file(path, "user")
+            except InputError as exc:  # one broken file of the user's must not hide every other preset
+                notices.append(f"skipped a broken user preset: {exc}")
+                continue
             if p.name in presets and presets[p.name].origin == "builtin":
                 notices.append(f"user preset '{p.name}' ({path}) shadows the built-in preset of the same name")
             presets[p.name] = p
