@@ -14,10 +14,10 @@ _CLI = {"handle": None}
 
 def _classes():
     from .addon.blender import panel, props
-    from .operators import bake, colour, export, presets, render
+    from .operators import bake, colour, export, plan, presets, render
 
     return (*props.CLASSES, *bake.CLASSES, *presets.CLASSES, *render.CLASSES, *export.CLASSES, *colour.CLASSES,
-            *panel.CLASSES)
+            *plan.CLASSES, *panel.CLASSES)
 
 
 def _cli_handler(argv) -> int:

@@ -293,20 +293,42 @@ def _add_bake(sub) -> None:
     p.add_argument("--max-lobes", type=int, default=DEFAULT_MAX_LOBES, help=f"lobes at most ({DEFAULT_MAX_LOBES})")
     p.add_argument("--tolerance", type=float, default=DEFAULT_FIT_TOLERANCE,
                    help=f"target max CDF error, fraction of the channel's energy ({DEFAULT_FIT_TOLERANCE:g})")
-    p.add_argument("--model", default=BEST_MODEL, help=f"target profile model ({BEST_MODEL})")
+    p.add_argument("--model", default=None, help=f"target profile model ({BEST_MODEL}; with --footprint-mm, the plan's)")
+    p.add_argument("--footprint-mm", type=float, metavar="X", help="mm of skin per pixel of the shot: bake the "
+                                                                     "cheapest setting within --budget-de there")
+    p.add_argument("--budget-de", type=float, default=1.0, help="ΔE2000 budget of --footprint-mm (1.0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_bake)
 
 
 def _cmd_bake(args) -> int:
     from .bake.bake import bake
+    from .physics.models import BEST_MODEL
 
     kind, source, preset = resolve_source(args)
+    settings = colour_settings(args)
+    plan, model = None, args.model or BEST_MODEL
+    if args.footprint_mm is not None:
+        from .studies.shot_budget import plan_skin
+
+        if kind != "skin":
+            raise InputError("a footprint plan needs skin parameters, not a stack", where="--footprint-mm")
+        if args.model:
+            raise InputError("give --model or --footprint-mm (which chooses the model), not both", where="--model")
+        plan = plan_skin(source, (args.footprint_mm, args.footprint_mm), args.budget_de, settings)
+        model = plan["model"] if plan["model"] != "brdf" else "multipole"  # a bake writes lobes either way
+        settings = type(settings)(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
-               tolerance=args.tolerance, model=args.model, settings=colour_settings(args))
+               tolerance=args.tolerance, model=model, settings=settings)
     payload = res.to_json()
     if preset is not None:
         payload["preset"] = preset.name
+    if plan is not None:
+        payload["plan"] = plan
+        if plan["model"] == "brdf":
+            payload["warnings"] = list(payload.get("warnings", [])) + [
+                f"at {args.footprint_mm:g} mm/px the SSS blur is below what the pixels resolve (BRDF only is within "
+                f"ΔE {plan['predicted_delta_e']:.2f}); baked with the cheapest SSS model"]
 
     def table() -> str:
         out = [f"Blender {res.blender_version} ({res.semantics}), {res.method}, {res.n_lobes} lobe(s), "
@@ -720,9 +742,64 @@ def _cmd_anchors(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- plan
+def _add_plan(sub) -> None:
+    p = sub.add_parser("plan", help="per skin material of a shot: pixel footprint, cheapest setting in budget")
+    p.add_argument("--scene", metavar="FILE.blend", help="the .blend to plan (inside Blender: the open file)")
+    p.add_argument("--camera", metavar="NAME", help="camera object (default: the scene's camera)")
+    p.add_argument("--budget-de", type=float, default=1.0, help="ΔE2000 budget at the footprint scale (1.0)")
+    p.add_argument("--apply", action="store_true", help="set each material's model to the plan's and save the file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_plan)
+
+
+def _cmd_plan(args) -> int:
+    from pathlib import Path
+
+    try:
+        import bpy
+    except ImportError:
+        raise InputError("needs Blender's Python module (pip install bpy) or Blender itself: "
+                         "blender -b FILE.blend -c multilayer_skin plan", where="plan") from None
+    from .blender import props
+    from .blender.shot_plan import plan_scene, readout
+
+    from .blender.render_job import stdout_to_stderr
+
+    with stdout_to_stderr():  # Blender's own messages go to stderr: --json stdout stays one object
+        if not hasattr(bpy.types.Material, "multilayer_skin"):  # pip bpy: the settings need their property group
+            for cls in props.CLASSES:
+                bpy.utils.register_class(cls)
+            props.register()
+        if args.scene:
+            path = Path(args.scene)
+            if not path.is_file():
+                raise InputError("no such file", where=str(path))
+            bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+        elif not bpy.data.filepath:
+            raise InputError("give --scene FILE.blend (or run blender -b FILE.blend -c multilayer_skin plan)",
+                             where="--scene")
+        result = plan_scene(bpy.context.scene, args.camera, args.budget_de, args.apply)
+        result["file"] = bpy.data.filepath
+        if args.apply:
+            try:
+                bpy.ops.wm.save_mainfile()
+            except RuntimeError as exc:
+                raise InputError(f"cannot save: {exc}", where=bpy.data.filepath) from None
+            result["saved"] = True
+
+    def table() -> str:
+        out = [f"camera {result['camera']}, budget ΔE2000 {result['budget_delta_e']:g}"]
+        out += [f"  {r['material']}: {readout(r)}" for r in result["materials"]]
+        return "\n".join(out) + "\n"
+
+    _emit(result, args.json, table)
+    return 0
+
+
 # --------------------------------------------------------------------------- main
 COMMANDS: list[Callable] = [_add_profile, _add_coefficients, _add_presets, _add_bake, _add_render, _add_reference,
-                            _add_bench, _add_accuracy, _add_spectral_error, _add_batch, _add_match, _add_maps, _add_anchors]
+                            _add_bench, _add_accuracy, _add_spectral_error, _add_batch, _add_match, _add_maps, _add_anchors, _add_plan]
 
 
 def build_parser() -> argparse.ArgumentParser:

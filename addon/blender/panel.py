@@ -79,6 +79,10 @@ def draw_skin(layout, context) -> None:
     row.scale_y = 1.3
     row.operator("multilayer_skin.bake", icon="SHADING_RENDERED")
     row.operator("multilayer_skin.render_comparison", icon="RENDER_STILL")
+    plan = box.row(align=True)
+    plan.operator("multilayer_skin.plan_shot", icon="CAMERA_DATA")
+    if s.shot_plan:
+        box.label(text=s.shot_plan, icon="INFO")
     box.operator("multilayer_skin.export_profile", icon="EXPORT")
     if s.last_error:
         box.label(text=s.last_error, icon="ERROR")

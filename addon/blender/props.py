@@ -235,6 +235,8 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
                              default={"melanin", "hemoglobin", "epidermis_mm"},
                              description="parameters Match Colour may change (the rest stay)")
     match_delta_e: FloatProperty(name="Match ΔE2000", default=-1.0, options={"HIDDEN"})
+    shot_plan: StringProperty(name="This Shot", default="", options={"HIDDEN"},
+                              description="the last Plan This Shot readout")
     roughness: FloatProperty(name="Roughness", description="surface specular roughness", default=0.4, min=0.0,
                              max=1.0, subtype="FACTOR", update=_on_change)
     tolerance: FloatProperty(name="Fit Tolerance", description="target max CDF error of the fit (fraction)",
