@@ -17,5 +17,7 @@ for p in fitzpatrick_iii fitzpatrick_vi; do
   mkdir -p "docs/render_$p"
   cp "$tmp"/{contact_sheet.png,report.md,metrics.json,profile.png} "docs/render_$p/"
 done
+.venv/bin/python scripts/shot_budget_check.py
+.venv/bin/python scripts/skin_tone_swatches.py > docs/skin_tones.md
 $B reference --stack tests/data/two_layer_skin.toml --photons 1000000 --r-mm 0.1,0.5,1,2,5 > docs/mc_speed.txt
 .venv/bin/python scripts/splice_readme.py

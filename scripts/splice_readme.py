@@ -48,6 +48,16 @@ def render(preset: str) -> str:
     return "\n".join(out)
 
 
+def shot_budget() -> str:
+    d = json.loads((DOCS / "shot_budget.json").read_text())
+    table = (DOCS / "shot_budget.md").read_text().strip()
+    return (f"Measured (`scripts/shot_budget_check.py`, {d['preset']}, the default scene's head at three camera "
+            f"distances, {d['resolution'][0]}×{d['resolution'][1]} px, {d['samples']} samples, specular off; "
+            "measured = the largest ΔE2000 between the region means of the chosen setting's render and the best "
+            "model's, same seed; noise floor = the same between two seeds of the best model):\n\n" + table
+            + "\n\n![Per shot: the chosen setting's render (left) and the best model's (right)](docs/shot_budget.png)")
+
+
 def main() -> None:
     parts = {
         "SPECTRAL": (DOCS / "spectral_error.md").read_text().strip(),
@@ -56,6 +66,8 @@ def main() -> None:
         "CLOSEDLOOP": (DOCS / "closed_loop.md").read_text().strip(),
         "RENDER_III": render("fitzpatrick_iii"),
         "RENDER_VI": render("fitzpatrick_vi"),
+        "SHOT_BUDGET": shot_budget(),
+        "SKIN_TONES": (DOCS / "skin_tones.md").read_text().strip(),
     }
     text = (ROOT / "README.md").read_text()
     for key, body in parts.items():

@@ -129,3 +129,20 @@ def test_plan_shot_operator_writes_the_readout_and_applies(tmp_path):
         assert s.model in ("multipole", "multipole-ad", "pbd-ad", "transport")
     finally:
         multilayer_skin.unregister()
+
+
+@pytest.mark.slow
+def test_predicted_error_is_conservative_against_renders(tmp_path):
+    """A close-up and a far shot of the default scene's head (tiny frames): at the close-up the plan's SSS choice
+    rendered against the best model, same seed, differs by no more than predicted plus the renders' noise
+    floor; the far shot needs no subsurface model (BRDF only). (BRDF only against the random walk also differs
+    in the exit's angular spread, which the prediction does not model: README "Known limits".)"""
+    pytest.importorskip("bpy")
+    from multilayer_skin.addon.blender.shot_check import check_distances
+
+    rows = check_distances(SKIN, resolution=(64, 48), samples=32, distances={"close-up": 1.3, "far": 40.0},
+                           out_dir=tmp_path)
+    close, far = rows
+    assert close["footprint_mm_per_px"][0] < far["footprint_mm_per_px"][0]
+    assert close["chosen"] != "brdf" and far["chosen"] == "brdf"
+    assert close["predicted_delta_e"] >= close["measured_delta_e"] - close["noise_floor_delta_e"], close
