@@ -754,39 +754,9 @@ def _add_plan(sub) -> None:
 
 
 def _cmd_plan(args) -> int:
-    from pathlib import Path
+    from .blender.shot_plan import plan_file, readout
 
-    try:
-        import bpy
-    except ImportError:
-        raise InputError("needs Blender's Python module (pip install bpy) or Blender itself: "
-                         "blender -b FILE.blend -c multilayer_skin plan", where="plan") from None
-    from .blender import props
-    from .blender.shot_plan import plan_scene, readout
-
-    from .blender.render_job import stdout_to_stderr
-
-    with stdout_to_stderr():  # Blender's own messages go to stderr: --json stdout stays one object
-        if not hasattr(bpy.types.Material, "multilayer_skin"):  # pip bpy: the settings need their property group
-            for cls in props.CLASSES:
-                bpy.utils.register_class(cls)
-            props.register()
-        if args.scene:
-            path = Path(args.scene)
-            if not path.is_file():
-                raise InputError("no such file", where=str(path))
-            bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
-        elif not bpy.data.filepath:
-            raise InputError("give --scene FILE.blend (or run blender -b FILE.blend -c multilayer_skin plan)",
-                             where="--scene")
-        result = plan_scene(bpy.context.scene, args.camera, args.budget_de, args.apply)
-        result["file"] = bpy.data.filepath
-        if args.apply:
-            try:
-                bpy.ops.wm.save_mainfile()
-            except RuntimeError as exc:
-                raise InputError(f"cannot save: {exc}", where=bpy.data.filepath) from None
-            result["saved"] = True
+    result = plan_file(args.scene, args.camera, args.budget_de, args.apply)
 
     def table() -> str:
         out = [f"camera {result['camera']}, budget ΔE2000 {result['budget_delta_e']:g}"]

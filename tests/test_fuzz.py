@@ -194,3 +194,16 @@ def test_bad_flag_values_exit_2_with_one_line(command, flag, value, capsys):
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and "error" in lines[0], err
     assert out == ""
+
+
+def test_thin_dense_film_keeps_r_plus_t_below_one():
+    """Found by the fuzz run: a 0.01 mm film (σa = σs = 1/mm, η = 2 in air). The multipole's unscattered share
+    (no exit Fresnel) exceeded the exact adding-doubling total, so multipole-ad reported R + T = 1.07."""
+    from multilayer_skin.addon.physics.layers import Layer, Stack
+    from multilayer_skin.addon.physics.profile import compute_profile
+
+    stack = Stack((Layer.create([1.0], sigma_s=[1.0], g=[0.0], thickness_mm=0.01, eta=2.0),), 1.0, 1.0)
+    for model in ("multipole-ad", "pbd-ad", "transport"):
+        p = compute_profile(stack, None, model=model)
+        assert float(p.R_total[0] + p.T_total[0]) <= 1.0 + 1e-9, model
+        assert 0.0 <= float(p.T_collimated[0]) <= float(p.T_total[0]) + 1e-12, model

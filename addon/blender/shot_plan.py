@@ -174,3 +174,41 @@ def readout(row: dict) -> str:
     return (f"this shot: {lo:.2g}–{hi:.2g} mm/px; {row['chosen']} is within ΔE {row['predicted_delta_e']:.2f} "
             f"(multipole {row['multipole_delta_e']:.1f})")
 
+
+
+def plan_file(scene_file: str | None, camera_name: str | None = None, budget_de: float = DEFAULT_BUDGET_DE,
+              apply: bool = False) -> dict:
+    """:func:`plan_scene` of a .blend (pip bpy) or of the file Blender has open (``blender -b F -c …``);
+    ``apply`` saves the file. Blender's own messages go to stderr, so ``--json`` stdout stays one object."""
+    from pathlib import Path
+
+    try:
+        bpy = _bpy()
+    except ImportError:
+        raise InputError("needs Blender's Python module (pip install bpy) or Blender itself: "
+                         "blender -b FILE.blend -c multilayer_skin plan", where="plan") from None
+    from . import props
+    from .render_job import stdout_to_stderr
+
+    with stdout_to_stderr():
+        if not hasattr(bpy.types.Material, "multilayer_skin"):  # pip bpy: the settings need their property group
+            for cls in props.CLASSES:
+                bpy.utils.register_class(cls)
+            props.register()
+        if scene_file:
+            path = Path(scene_file)
+            if not path.is_file():
+                raise InputError("no such file", where=str(path))
+            bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+        elif not bpy.data.filepath:
+            raise InputError("give --scene FILE.blend (or run blender -b FILE.blend -c multilayer_skin plan)",
+                             where="--scene")
+        result = plan_scene(bpy.context.scene, camera_name, budget_de, apply)
+        result["file"] = bpy.data.filepath
+        if apply:
+            try:
+                bpy.ops.wm.save_mainfile()
+            except RuntimeError as exc:
+                raise InputError(f"cannot save: {exc}", where=bpy.data.filepath) from None
+            result["saved"] = True
+    return result

@@ -258,6 +258,9 @@ def compute_profile(
         R_ad, T_ad = exact
         s_r = np.divide(R_ad, R_total, out=np.zeros_like(R_ad), where=R_total > 0)
         t_diff = T_total - T_coll
+        # The diffusion model's unscattered share (its thin-layer blend) can exceed the exact total through a
+        # thin, dense film (it has no exit Fresnel term): the exact total bounds it, so R + T stays <= 1.
+        T_coll = np.minimum(T_coll, T_ad)
         s_t = np.divide(np.maximum(T_ad - T_coll, 0.0), t_diff, out=np.zeros_like(T_ad), where=t_diff > 0)
         R_grid, R0, R_total = R_grid * s_r[:, None], R0 * s_r, R_ad
         T_grid, T0 = T_grid * s_t[:, None], T0 * s_t
