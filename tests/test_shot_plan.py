@@ -88,6 +88,18 @@ def test_footprint_matches_the_camera_closed_form(tmp_path):
     assert lo == pytest.approx(0.4 / 400 * 1000.0, rel=1e-6) and hi == lo  # float32 ortho_scale
 
 
+def _saved_model(path) -> str:
+    bpy = pytest.importorskip("bpy")
+    import multilayer_skin
+
+    multilayer_skin.register()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(path))
+        return bpy.data.materials["Skin"].multilayer_skin.model
+    finally:
+        multilayer_skin.unregister()
+
+
 def test_cli_plan_and_bake_footprint_contracts(tmp_path):
     _scene(tmp_path / "shot.blend")
     run = lambda *a: subprocess.run([sys.executable, "-m", "multilayer_skin", *a], capture_output=True, text=True,  # noqa: E731
@@ -102,6 +114,11 @@ def test_cli_plan_and_bake_footprint_contracts(tmp_path):
         assert key in row, key
     assert row["footprint_mm_per_px"][0] == pytest.approx(3.6, rel=1e-6)
     assert row["predicted_delta_e"] <= 1.0
+    res = run("plan", "--scene", str(tmp_path / "shot.blend"), "--apply", "--json")
+    assert res.returncode == 0, res.stderr
+    applied = json.loads(res.stdout)["materials"][0]
+    assert applied["applied_model"] in ("multipole", "multipole-ad", "pbd-ad")  # cheaper than the default
+    assert _saved_model(tmp_path / "shot.blend") == applied["applied_model"]  # --apply saved the file
     res = run("plan", "--scene", str(tmp_path / "shot.blend"), "--camera", "Nope")
     assert res.returncode == 2 and "--camera" in res.stderr and "Traceback" not in res.stderr
     res = run("bake", "--preset", "fitzpatrick_iii", "--footprint-mm", "30", "--json")
