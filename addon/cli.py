@@ -309,6 +309,7 @@ def _cmd_bake(args) -> int:
     settings = colour_settings(args)
     plan, model = None, args.model or BEST_MODEL
     if args.footprint_mm is not None:
+        from .skin.spectral_profile import ColourSettings
         from .studies.shot_budget import plan_skin
 
         if kind != "skin":
@@ -317,7 +318,7 @@ def _cmd_bake(args) -> int:
             raise InputError("give --model or --footprint-mm (which chooses the model), not both", where="--model")
         plan = plan_skin(source, (args.footprint_mm, args.footprint_mm), args.budget_de, settings)
         model = plan["model"] if plan["model"] != "brdf" else "multipole"  # a bake writes lobes either way
-        settings = type(settings)(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
+        settings = ColourSettings(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
                tolerance=args.tolerance, model=model, settings=settings)
     payload = res.to_json()
@@ -638,21 +639,28 @@ def _add_match(sub) -> None:
     p.set_defaults(func=_cmd_match)
 
 
-def _cmd_match(args) -> int:
+def _spectral_skin(args, what: str):
+    """(ColourSettings, SkinParameters) of a command that needs skin parameters and the spectral pipeline."""
     from .physics.models import get_model
+
+    get_model(args.model)
+    if args.rgb_shortcut:
+        raise InputError(f"{what} needs the spectral pipeline", where="--rgb-shortcut")
+    settings = colour_settings(args)
+    kind, base, _ = resolve_source(args)
+    if kind != "skin":
+        raise InputError(f"{what} needs skin parameters, not a stack", where="--preset")
+    return settings, base
+
+
+def _cmd_match(args) -> int:
     from .skin.anchors import get_anchor
     from .skin.match import match_anchor, match_rgb, parse_free
     from .skin.spectral_profile import skin_total_rgb
 
-    get_model(args.model)
-    if args.rgb_shortcut:
-        raise InputError("matching needs the spectral pipeline", where="--rgb-shortcut")
     if not (args.max_delta_e > 0):
         raise InputError(f"must be > 0, got {args.max_delta_e!r}", where="--max-delta-e")
-    settings = colour_settings(args)
-    kind, base, _ = resolve_source(args)
-    if kind != "skin":
-        raise InputError("matching needs skin parameters, not a stack", where="--preset")
+    settings, base = _spectral_skin(args, "matching")
     free = parse_free(args.free)
     if args.rgb is not None:
         rgb = parse_floats(args.rgb, "--rgb")
@@ -699,15 +707,8 @@ def _add_maps(sub) -> None:
 
 def _cmd_maps(args) -> int:
     from .bake.texture_maps import albedo_to_maps
-    from .physics.models import get_model
 
-    get_model(args.model)
-    if args.rgb_shortcut:
-        raise InputError("maps need the spectral pipeline", where="--rgb-shortcut")
-    settings = colour_settings(args)
-    kind, base, _ = resolve_source(args)
-    if kind != "skin":
-        raise InputError("maps need skin parameters, not a stack", where="--preset")
+    settings, base = _spectral_skin(args, "maps")
     report = albedo_to_maps(args.albedo, args.out, base, settings, args.model, args.colorspace, args.reach_delta_e)
     report["preset"] = args.preset
 

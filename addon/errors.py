@@ -41,3 +41,17 @@ def read_toml(path: str | Path) -> dict:
         raise InputError(f"malformed TOML: {exc}", where=str(p)) from None
     except OSError as exc:
         raise InputError(f"cannot read ({exc.strerror})", where=str(p)) from None
+
+
+def check_output_dir(path: str | Path, where: str | None = None) -> Path:
+    """Create the folder ``path`` if needed and prove it writable, before any work is done."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / ".mls_write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"cannot write there: the output folder is not writable ({exc.strerror})",
+                         where=where or str(p)) from None
+    return p

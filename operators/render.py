@@ -82,8 +82,7 @@ class MLS_OT_render_comparison(bpy.types.Operator):
         mat = active_material(context)
         out = bpy.path.abspath(self.directory) if self.directory else tempfile.mkdtemp(prefix="multilayer_skin_")
         from ..addon.blender.material_bake import source_of, working_space
-        from ..addon.blender.render_job import check_output_dir
-        from ..addon.errors import InputError
+        from ..addon.errors import InputError, check_output_dir
 
         if source_of(mat.multilayer_skin)[0] == "stack":
             self.report({"ERROR"}, f"preset '{mat.multilayer_skin.preset}' is a measured medium, not skin: the "

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, check_output_dir
 from ..physics.models import BEST_MODEL
 from ..skin.colour_pipeline import colour_module, rgb_to_lab, working_space_name
 from ..skin.parameters import SkinParameters
@@ -197,19 +197,6 @@ def write_map(path: Path, values: np.ndarray) -> None:
         raise InputError(f"cannot write: {buf.geterror()}", where=str(path))
 
 
-def check_out_dir(out: str | Path) -> Path:
-    """An output folder that exists or can be made, and is writable (before any work)."""
-    d = Path(out)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        probe = d / ".multilayer_skin_write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise InputError(f"cannot write there ({exc.strerror})", where=str(d)) from None
-    return d
-
-
 def albedo_to_maps(albedo: str | Path, out: str | Path, base: SkinParameters, settings: ColourSettings | None = None,
                    model: str = BEST_MODEL, colorspace: str = "auto",
                    reach_delta_e: float = DEFAULT_REACH_DELTA_E) -> dict:
@@ -218,7 +205,7 @@ def albedo_to_maps(albedo: str | Path, out: str | Path, base: SkinParameters, se
         raise InputError(f"must be a finite number > 0, got {reach_delta_e!r}", where="--reach-delta-e")
     t0 = time.perf_counter()
     rgb, linear = read_albedo(albedo, colorspace)
-    d = check_out_dir(out)
+    d = check_output_dir(out, where=f"--out {out}")
     table = skin_table(base, settings, model)
     texel_space = None if linear else "Linear Rec.709"  # sRGB files carry Rec.709 primaries
     result = invert_texels(rgb, table, texel_space, reach_delta_e, srgb_encoded=not linear)

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, check_output_dir
 
 MODELS = ("brdf", "dipole", "multipole", "reference", "default")
 LABELS = {
@@ -44,19 +44,6 @@ LABELS = {
 }
 QUALITY = {"draft": {"resolution": (320, 200), "samples": 32, "reference_samples": 64, "g": 0.0},
            "final": {"resolution": (1280, 800), "samples": 256, "reference_samples": 1024, "g": None}}
-
-
-def check_output_dir(path: str | Path) -> Path:
-    """Create ``path`` if needed and prove it writable, before any rendering starts."""
-    p = Path(path)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-        probe = p / ".mls_write_test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as exc:
-        raise InputError(f"output folder is not writable ({exc.strerror})", where=f"--out {path}") from None
-    return p
 
 
 def check_seed(seed) -> int:
@@ -252,7 +239,7 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             raise InputError("--scene needs --object NAME", where="--object")
     elif object_name:
         raise InputError("--object applies to --scene only", where="--object")
-    out = check_output_dir(out_dir)  # created only once every other input is valid
+    out = check_output_dir(out_dir, where=f"--out {out_dir}")  # created only once every other input is valid
     import bpy
 
     from ..bake.bake import bake
