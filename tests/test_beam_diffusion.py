@@ -82,6 +82,20 @@ def test_single_scattering_anisotropic_against_angular_integral():
     assert bd.single_scattering_total(1 - alb, alb, g, 1.0, math.inf) == pytest.approx(exact, rel=3e-3)
 
 
+
+@pytest.mark.parametrize("tau", [0.003, 0.01, 0.3, 3.0])
+def test_single_scattering_of_thin_slabs_closed_form(tau):
+    """Index-matched isotropic slab of optical thickness τ, normal incidence (Chandrasekhar's single-scattering
+    reflection function integrated over the exit angle): R₁ = ∫₀¹ 2μ α/(4(1 + μ)) (1 − e^{−τ(1 + 1/μ)}) dμ. A slab
+    far thinner than a mean free path used to get no depth sample at all (R_ss(r) = 0 with a non-zero total)."""
+    sigma_t, albedo = 2.0, 0.8
+    exact = integrate.quad(lambda mu: 2 * mu * albedo / (4 * (1 + mu)) * -math.expm1(-tau * (1 + 1 / mu)), 0, 1)[0]
+    total = bd.single_scattering_total(sigma_t * (1 - albedo), sigma_t * albedo, 0.0, 1.0, tau / sigma_t)
+    assert total == pytest.approx(exact, rel=1e-3)
+    r = np.concatenate([[0.0], np.geomspace(1e-6, 60.0, 4000)]) / sigma_t
+    R = bd.single_scattering(sigma_t * (1 - albedo), sigma_t * albedo, 0.0, 1.0, tau / sigma_t, r, n=256)
+    assert integrate.trapezoid(R * 2 * np.pi * r, r) == pytest.approx(exact, rel=2e-2)
+
 #: The Donner & Jensen (2006) skin this comparison was measured on (the fitzpatrick_iii preset before the presets
 #: were fitted to measured skin colour): melanin 1.2 %, blood 2 %, epidermis 0.25 mm, dermis σs′ half the epidermis.
 DJ_MEDIUM_SKIN = SkinParameters(melanin=0.012, melanin_blend=0.7, hemoglobin=0.02, epidermis_mm=0.25)

@@ -1,6 +1,6 @@
 """Property-based robustness (Hypothesis): every valid stack gets an answer or a clear refusal from every model,
-within a time bound, finite, non-negative and with R + T ≤ 1; every malformed input is refused with one line
-naming the field. Bounded in examples so CI stays fast; a failure prints Hypothesis' seed and reproduction blob.
+within a time bound, finite, non-negative, with R + T ≤ 1 and a profile that integrates to its total; every
+malformed input is refused with one line naming the field. Bounded in examples so CI stays fast; a failure prints Hypothesis' seed and reproduction blob.
 The long run is ``scripts/fuzz.py`` (README "Robustness"). Failures found so far are kept as explicit examples.
 """
 
@@ -68,6 +68,32 @@ REGRESSIONS = [
       (19.5638928756329, 42.60866471222348, 0.4274885748094572, 0.014716898452823307, 1.609),
       (5.724675671851839e-06, 1690.5720565175493, 0.012716035955203752, 0.0005870803366818624, 1.421)),
      1.418, 1.447),
+    # ∫R 2πr dr != R_total (the profile's energy balance, now held for every model):
+    # multipole: a negative lobe of T(r) hid R's unconverged tail from the default radii (R 9 % short)
+    (((0.00035431870946761536, 70.52014075711246, 0.9015133571976329, 0.13088420195689301, 1.5910878184485853),),
+     1.5959466961921618, 1.0036755981356973),
+    # multipole: a clear layer over two films; the k-grid's wrap-around floor was read as the profile's tail
+    (((4.0553879391971544e-05, 0.001077487058157524, 0.525776548938554, 0.4019506994812087, 1.866421611171245),
+      (11.32410584132894, 24.634454690814945, 0.9100014993146457, 0.0018780027726180801, 1.866421611171245),
+      (0.000642498043280976, 29.033359837655844, 0.17670420028929884, 0.0017212721571819999, 1.866421611171245)),
+     1.583952110823672, 1.1556004430260889),
+    # pbd: a film's single scattering lies wholly inside the k-grid's first radius (R(r) was 0 everywhere)
+    (((2.8093776997344435e-06, 0.6350628477008843, 0.8589213572291523, 0.00449839474649964, 1.9941515725884225),),
+     1.0781521023334895, 1.2155486313675286),
+    # pbd: a film thinner than the first depth sample of the single-scattering estimator
+    (((0.0006548567122078437, 3.1786960052617683, 0.7255608718490496, 0.0008531194508530242, 1.6166723281215183),
+      (16.2139670431829, 0.12276272906235562, 0.9330142747662117, 0.008177813815766712, 1.6166723281215183)),
+     1.1033883959171773, 1.4393572320490733),
+    # pbd: a negative multiply-scattered part (its total < 0) that the default radii did not follow
+    (((0.15383301333355082, 33.41481662382439, 0.7816412425353821, 0.0007404790854015793, 1.4463131958143998),
+      (254.10307465611336, 0.002182064907542563, 0.41114998229492133, 0.24216079416262032, 1.4463131958143998),
+      (483.70412974157506, 0.0017045325246850206, 0.47829682081706587, math.inf, 1.4463131958143998)),
+     1.4224850229377988, 1.0893241194828354),
+    # transport: ray effects in a clear layer ring ±2× R_total; the balance holds relative to ∫|R|
+    (((8.825882228053009e-05, 0.0013740473865581115, 0.32381995280963166, 0.7356875911805992, 1.9246130171629798),
+      (0.5393500203862458, 4.586156738779745, 0.5815486132538751, 0.05075191968944555, 1.9246130171629798),
+      (46.794807083226, 0.00382545329919447, 0.7829682379667315, math.inf, 1.9246130171629798)),
+     1.4376495741411697, 1.0074023444628242),
 ]
 
 
@@ -79,8 +105,7 @@ def check_answer(model: str, case) -> None:
     if out.kind == "refused":
         assert "\n" not in out.detail and out.detail.strip(), out.detail
         return
-    bad = [v for v in out.detail.split("; ") if v and not v.startswith("∫R")]  # energy balance: see test below
-    assert not bad, f"{model}: {bad}"
+    assert out.kind == "ok", f"{model}: {out.detail}"  # finite, ≥ 0, R + T ≤ 1 and the energy balance
 
 
 def _model_test(model: str):

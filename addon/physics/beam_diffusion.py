@@ -353,9 +353,10 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     The beam enters at normal incidence, scatters once at depth t ≤ d
     (Henyey–Greenstein phase function, real σs and g) and leaves through the
     top face at distance r (Fresnel transmission out, relative index η).
-    Depths are sampled as in pbrt-v3 ``BeamDiffusionSS``:
+    Depths are sampled as in pbrt-v3 ``BeamDiffusionSS``,
     t = t_c − ln(1 − u)/σt, t_c = r√(η² − 1) being the depth above which the
-    way out is totally internally reflected. ``sigma_t`` replaces the
+    way out is totally internally reflected, with the exponential truncated at
+    the layer's bottom face (u scaled by P = 1 − e^{−σt(d − t_c)}, weight P). ``sigma_t`` replaces the
     attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS
     correction, Nakajima & Tanaka 1988); the source stays σs·p.
     """
@@ -368,7 +369,11 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     r = r_all[near][:, None]
     t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
     u = (np.arange(n) + 0.5) / n
-    t = t_c - np.log1p(-u) / st
+    # depths inside the layer only: the exponential truncated to t_c ≤ t ≤ d, its weight P = 1 − e^{−σt (d − t_c)}
+    # (a layer thinner than a mean free path would otherwise get no sample at all)
+    with np.errstate(over="ignore", invalid="ignore"):
+        P = np.where(t_c < thickness_mm, -np.expm1(-st * np.maximum(thickness_mm - t_c, 0.0)), 0.0)
+    t = t_c - np.log1p(-u * P) / st
     dist = np.sqrt(r * r + t * t)
     cos_o = np.divide(t, dist, out=np.ones_like(t), where=dist > 0)
     # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
@@ -376,8 +381,8 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
     trans = 1.0 - fresnel_unpolarised(cos_o, eta)
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = sigma_s / st * np.exp(-st * (dist + t_c)) / dist**2 * phase * trans * cos_o
-    f = np.where((t <= thickness_mm) & (dist > 0), f, 0.0)
+        f = P * sigma_s / st * np.exp(-st * (dist + t_c)) / dist**2 * phase * trans * cos_o
+    f = np.where((t <= thickness_mm) & (dist > 0) & (P > 0), f, 0.0)
     out[near] = f.mean(axis=1)
     return out
 

@@ -26,6 +26,16 @@ from .stacking import COMBINE_MODES, StackSpectra
 
 #: Number of radii of the default radial grid (r = 0 plus a geometric series).
 DEFAULT_RADII = 128
+#: The default radii end at most this many of the stack's longest length scale (diffusion length or thickness)
+#: from the entry point: a profile decaying as e^{−r/ℓ} holds e^{−1000} of its energy beyond it, and the k-grid's
+#: wrap-around floor lies further out.
+RADIAL_REACH = 1000.0
+#: The cumulative energy must stay converged over this factor in r before the default radii may end there.
+SETTLED = 30.0
+#: A solve whose grid leaves more than this many tolerances of the energy unresolved is redone on a finer k-grid
+#: (tolerance / 100 each time, at most GRID_REFINEMENTS times); what is still missing then is named in a warning.
+RESOLVED = 100.0
+GRID_REFINEMENTS = 2
 
 
 @dataclass
@@ -127,17 +137,80 @@ def plan_grid(stack: Stack, tolerance: float, smoothing_mm: float | None = None)
     return LogGrid.create(k_min, k_max, n)
 
 
-def default_radii(energy: np.ndarray, grid: LogGrid, total: np.ndarray, tolerance: float, z_min: float,
-                  r_start: float | None = None) -> np.ndarray:
-    """r = 0 plus a geometric series from ``r_start`` (default z_min/20) to where the energy left outside is below
-    tolerance."""
-    with np.errstate(over="ignore", invalid="ignore"):  # the grid's far end holds FFTLog wrap-around
-        left = (total[:, None] - energy) / np.maximum(total[:, None], 1e-300)
-    r_end = z_min
-    for c in range(energy.shape[0]):
-        idx = np.nonzero(left[c] > tolerance)[0]
-        if idx.size:
-            r_end = max(r_end, float(grid.r[min(idx[-1] + 1, grid.r.size - 1)]))
+def _envelope(density: np.ndarray, span: int) -> np.ndarray:
+    """Running maximum of each row over the next ``span`` grid points (so a ringing lobe's zero crossings vanish)."""
+    padded = np.pad(density, ((0, 0), (0, span)), mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(padded, span + 1, axis=-1).max(axis=-1)
+
+
+def radial_extent(functions: list[tuple[np.ndarray, np.ndarray, np.ndarray]], grid: LogGrid, tolerance: float,
+                  z_min: float, r_cap: float) -> tuple[float, float, float]:
+    """(r_begin mm, r_end mm, mismatch): inside r_begin every function holds at most ``tolerance`` of its energy;
+    r_end is where the energy has converged on the grid, and ``mismatch`` how far it is from its total there.
+
+    ``functions``: for R and for T, (its values on ``grid.r`` (C, N), its signed cumulative energy E(r) (C, N), its
+    own total (C,), which may be negative: a diffusion model's multiply-scattered part). Each is judged on its own, so
+    that a negative lobe of T cannot hide R's tail; channels holding less than ``tolerance`` of the channel's whole
+    diffuse energy are skipped.
+
+    Per function and channel, converged: the first grid radius r from which |total − E| stays within ``tolerance`` × total out to
+    :data:`SETTLED` × r. But never past the floor: a profile's energy per unit ln r, r²|f|, falls in its tail (faster
+    than r⁻² for the energy to converge), while the k-grid's wrap-around floor is flat in f and grows as r²: where the
+    envelope of r²|f| (its running maximum over ``SETTLED``) last falls, the floor takes over (a profile with two
+    modes rises between them and falls again after the second). Never beyond ``r_cap`` (mm); r_end is the largest
+    over functions and channels. ``mismatch``: the largest
+    |total − E(r_end)| / total over the functions and channels judged, the share of energy the grid did not resolve.
+    """
+    whole = sum(total for _, _, total in functions)
+    span = int(math.ceil(math.log(SETTLED) / grid.dln))
+    inside = grid.r <= r_cap
+    r_end, r_begin = z_min, z_min
+    judged = []
+    for values, energy, total in functions:
+        with np.errstate(over="ignore", invalid="ignore"):
+            off = ~(np.abs(total[:, None] - energy) <= tolerance * np.abs(total)[:, None])  # NaN counts as off
+        settled = _envelope(off.astype(float), span) == 0.0
+        env = _envelope(np.abs(np.nan_to_num(values, nan=np.inf)) * grid.r**2, span)
+        for c in np.nonzero((total != 0) & (np.abs(total) > tolerance * np.abs(whole)))[0]:
+            judged.append((energy[c], float(total[c])))
+            falls = np.nonzero(env[c, 1:] < env[c, :-1])[0]  # the last fall of r²|f|: beyond it only the floor
+            onset = min(r_cap, float(grid.r[falls[-1] + 1]) if falls.size else r_cap)
+            first = np.nonzero(settled[c] & inside)[0]
+            r_end = max(r_end, min(float(grid.r[first[0]]) if first.size else r_cap, onset))
+            rising = np.nonzero(np.abs(energy[c]) > tolerance * abs(total[c]))[0]
+            r_begin = min(r_begin, float(grid.r[rising[0]]) if rising.size else r_begin)
+    i = min(int(np.searchsorted(grid.r, r_end)), grid.r.size - 1)
+    mismatch = max((abs(t - float(e[i])) / abs(t) if np.isfinite(e[i]) else math.inf for e, t in judged), default=0.0)
+    return r_begin, r_end, mismatch
+
+
+def single_scattering_extent(m, stack: Stack, tolerance: float) -> tuple[float, float]:
+    """(r_begin, r_end) mm of a surface-source model's single scattering: inside r_begin, and beyond r_end, at most
+    ``tolerance`` of its energy per channel. Found on its own scale, 10⁻⁶…60 mean free paths of the top layer (the
+    once-scattered light of a film far thinner than the k-grid's first radius lies wholly inside it)."""
+    top = stack.layers[0]
+    sigma_t = np.array([sa + ss for sa, ss, _ in (top.scattering(c) for c in range(stack.n_channels))])
+    sigma_t = sigma_t[sigma_t > 0]
+    if sigma_t.size == 0:
+        return math.inf, 0.0
+    r = np.concatenate([[0.0], np.geomspace(1e-6 / sigma_t.max(), 60.0 / sigma_t.min(), 481)])
+    ss = m.single_scattering(stack, np.maximum(r, r[1]), tolerance)
+    ss[:, 0] = 0.0  # R_ss ∝ 1/r: the disk inside r[1] holds ∝ r[1], nothing
+    energy = np.concatenate([np.zeros((ss.shape[0], 1)),
+                             np.cumsum(0.5 * np.diff(r) * (ss[:, 1:] * r[1:] + ss[:, :-1] * r[:-1]), axis=-1)],
+                            axis=-1) * 2.0 * np.pi
+    total = energy[:, -1:]
+    live = total[:, 0] > 0
+    if not live.any():
+        return math.inf, 0.0
+    begin = [r[max(int(np.argmax(e > tolerance * t)), 1)] for e, t in zip(energy[live], total[live, 0])]
+    end = [r[int(np.argmax(e >= (1.0 - tolerance) * t))] for e, t in zip(energy[live], total[live, 0])]
+    return float(min(begin)), float(max(end))
+
+
+def default_radii(r_end: float, z_min: float, r_start: float | None = None) -> np.ndarray:
+    """r = 0 plus :data:`DEFAULT_RADII` − 1 radii in a geometric series from ``r_start`` (default z_min/20) to
+    ``r_end`` (mm)."""
     r_start = min(z_min / 20.0 if r_start is None else r_start, r_end / 100.0)
     return np.concatenate([[0.0], np.geomspace(r_start, r_end, DEFAULT_RADII - 1)])
 
@@ -209,9 +282,31 @@ def compute_profile(
         raise InputError(f"tolerance must be in [1e-10, 0.1], got {tolerance!r}", where="--tolerance")
     m.check(stack)
     r_req = None if r_mm is None else _check_r(r_mm)
+    grid_tolerance = tolerance
+    for _ in range(GRID_REFINEMENTS + 1):
+        prof, mismatch = _solve(stack, r_req, m, combine, tolerance, grid_tolerance)
+        if mismatch <= RESOLVED * tolerance:
+            break
+        grid_tolerance /= 100.0  # a longer, finer k-grid: lowers the wrap-around floor and resolves far tails
+    if mismatch > RESOLVED * tolerance:
+        prof.warnings.append(f"the k-grid leaves {100 * mismatch:.2g} % of the {model} profile's energy unresolved "
+                             f"(a tail or lobe beyond r = {prof.r_mm[-1]:.3g} mm): R(r) integrates to that much less "
+                             "than its total")
+    if grid_tolerance != tolerance:
+        prof.grid["refined_to"] = grid_tolerance
+    prof.timing_ms = (time.perf_counter() - t0) * 1e3
+    return prof
+
+
+def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: float,
+           grid_tolerance: float) -> tuple[Profile, float]:
+    """One solve of :func:`compute_profile` on the k-grid planned for ``grid_tolerance``; also returns the share of
+    the energy that grid leaves unresolved (:func:`radial_extent`)."""
+    t0 = time.perf_counter()
+    model = m.name
     beam = m.surface_sources
     eps = smoothing_width(stack) if beam else None
-    grid = plan_grid(stack, tolerance, eps)
+    grid = plan_grid(stack, grid_tolerance, eps)
     if beam:
         both = m.spectra(stack, np.concatenate([[0.0], grid.k]), combine, tolerance)
         blur = np.exp(-0.5 * (eps * grid.k) ** 2)[None, :]
@@ -265,16 +360,22 @@ def compute_profile(
         R_grid, R0, R_total = R_grid * s_r[:, None], R0 * s_r, R_ad
         T_grid, T0 = T_grid * s_t[:, None], T0 * s_t
         T_total = T_coll + t_diff * s_t
+    z_min, l_max = _length_scales(stack)
+    if beam:  # sources reach the surface: resolve the near field down to the smoothing width
+        z_min = min(z_min, 20.0 * eps)
+    if beam:  # the transform carries the multiply-scattered part; single scattering has its own extent (below)
+        R_ms = R_ms_grid * f[:, None]
+        judged_R = (R_ms, cumulative_energy(R_ms, grid, R0_ms * f, signed=True), R_total - R_coll - ss_total * f)
+    else:
+        judged_R = (R_grid, cumulative_energy(R_grid, grid, R0, signed=True), R_total - R_coll)
+    functions = [judged_R, (T_grid, cumulative_energy(T_grid, grid, T0, signed=True), T_total - T_coll)]
+    r_begin, r_end, mismatch = radial_extent(functions, grid, tolerance, z_min, RADIAL_REACH * l_max)
     if r_req is None:
-        z_min, _ = _length_scales(stack)
-        r_start = None
-        if beam:  # sources reach the surface: resolve the near field down to the smoothing width
-            z_min = min(z_min, 20.0 * eps)
-            r_start = near_field_start(at_eps(ss) * f, R_total, eps, tolerance)
-        energy = cumulative_energy(R_grid, grid, R0) + cumulative_energy(T_grid, grid, T0)
-        if beam:  # add the single scattering inside the first grid radius (R_ss ∝ 1/r there)
-            energy = energy + (ss_total * f - cumulative_energy(ss, grid, ss[:, 0])[:, -1] * f)[:, None]
-        r_req = default_radii(energy, grid, R_total + T_total - T_coll - R_coll, tolerance, z_min, r_start)
+        r_start = near_field_start(at_eps(ss) * f, R_total, eps, tolerance) if beam else z_min / 20.0
+        if beam:  # a film's single scattering can lie inside the k-grid's first radius: find its extent in r
+            ss_begin, ss_end = single_scattering_extent(m, stack, tolerance)
+            r_begin, r_end = min(r_begin, ss_begin), max(r_end, ss_end)
+        r_req = default_radii(r_end, z_min, min(r_start, r_begin))
     R = m.direct_profile(stack, r_req)
     if R is not None:
         T = np.zeros_like(R)
@@ -319,4 +420,4 @@ def compute_profile(
         timing_ms=(time.perf_counter() - t0) * 1e3,
         grid={"k_min": float(grid.k[0]), "k_max": float(grid.k[-1]), "n_k": int(grid.k.size)},
         warnings=warnings,
-    )
+    ), mismatch

@@ -31,7 +31,7 @@ RANGES = {
     "outside_eta": (1.0, 1.6),
     "below_eta": (1.0, 1.6),
 }
-#: Relative tolerance of ∫R 2πr dr against R_total (plus an absolute floor, below which energy is noise).
+#: Relative tolerance of ∫R 2πr dr against R_total + R_clamped (plus an absolute floor, below which energy is noise).
 ENERGY_RTOL = 0.02
 ENERGY_ATOL = 1e-6
 
@@ -78,7 +78,8 @@ def violations(prof: Profile) -> list[str]:
         out.append("R + T > 1")
     got = reflected_energy(prof)
     want = prof.R_total - prof.R_collimated + prof.R_clamped  # the parts the JSON names separately
-    if np.any(np.abs(got - want) > ENERGY_RTOL * prof.R_total + ENERGY_ATOL):
+    # relative to ∫|R| 2πr dr (R_total + R_clamped): a ringing profile's quadrature error scales with its lobes
+    if np.any(np.abs(got - want) > ENERGY_RTOL * (prof.R_total + prof.R_clamped) + ENERGY_ATOL):
         out.append("∫R 2πr dr != R_total")
     return out
 
