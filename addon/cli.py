@@ -319,8 +319,9 @@ def _cmd_bake(args) -> int:
         plan = plan_skin(source, (args.footprint_mm, args.footprint_mm), args.budget_de, settings)
         model = plan["model"] if plan["model"] != "brdf" else "multipole"  # a bake writes lobes either way
         settings = ColourSettings(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
+    extra = {"profile_tolerance": plan["tolerance"]} if plan is not None and plan["tolerance"] else {}
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
-               tolerance=args.tolerance, model=model, settings=settings)
+               tolerance=args.tolerance, model=model, settings=settings, footprint_mm=args.footprint_mm, **extra)
     payload = res.to_json()
     if preset is not None:
         payload["preset"] = preset.name

@@ -45,10 +45,14 @@ def main() -> int:
     (DOCS / "shot_budget.json").write_text(json.dumps({"preset": args.preset, "resolution": list(args.resolution),
                                                        "samples": args.samples, "rows": rows}, indent=1))
     lines = ["| shot | footprint (mm/px) | chosen | predicted ΔE2000 | measured ΔE2000 (max over regions) | "
-             "noise floor | conservative | time saved (ms) |", "|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['shot']} ({r['regions']} region{'s' if r['regions'] > 1 else ''}) | {r['footprint_mm_per_px'][0]:.2g}–{r['footprint_mm_per_px'][1]:.2g} | {r['chosen']} | "
+             "noise floor | conservative | time saved (ms) | BRDF only: predicted / measured |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['shot']} ({r['regions']} region{'s' if r['regions'] > 1 else ''}) | "
+              f"{r['footprint_mm_per_px'][0]:.2g}–{r['footprint_mm_per_px'][1]:.2g} | {r['chosen']} | "
               f"{r['predicted_delta_e']:.2f} | {r['measured_delta_e']:.2f} | {r['noise_floor_delta_e']:.2f} | "
-              f"{'yes' if r['conservative'] else 'NO'} | {r['time_saved_ms']:.0f} |" for r in rows]
+              f"{'yes' if r['conservative'] else 'NO'} | {r['time_saved_ms']:.0f} | "
+              f"{r['brdf_predicted_delta_e']:.2f} / {r['brdf_measured_delta_e']:.2f}"
+              f"{'' if r['brdf_conservative'] else ' (NOT conservative)'} |" for r in rows]
     (DOCS / "shot_budget.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -54,7 +54,8 @@ def shot_budget() -> str:
     return (f"Measured (`scripts/shot_budget_check.py`, {d['preset']}, the default scene's head at three camera "
             f"distances, {d['resolution'][0]}×{d['resolution'][1]} px, {d['samples']} samples, specular off; "
             "measured = the largest ΔE2000 between the region means of the chosen setting's render and the best "
-            "model's, same seed; noise floor = the same between two seeds of the best model):\n\n" + table
+            "model's, same seed; noise floor = the same between two seeds of the best model; the last column renders "
+            "BRDF only at every distance, chosen or not):\n\n" + table
             + "\n\n![Per shot: the chosen setting's render (left) and the best model's (right)](docs/shot_budget.png)")
 
 

@@ -92,6 +92,42 @@ def test_bad_arguments():
         assert field in str(exc.value)
 
 
+def test_footprint_fits_only_what_pixels_resolve():
+    """A pixel of F mm averages what lies inside F/2: the fit compares CDFs from there (its energy still counts). A
+    fit over fewer radii is never worse than the whole-profile fit there, and a footprint wider than the profile
+    leaves only the total (one lobe, no shape error)."""
+    p = LIB.get("fitzpatrick_iii").skin
+    whole = bake(p, "skin", model="multipole")
+    assert whole.to_json()["footprint_mm"] is None
+    prev = max(e["max_cdf_error"] for e in whole.fit_error)
+    for F in (0.5, 2.0, 30.0):
+        res = bake(p, "skin", model="multipole", footprint_mm=F)
+        assert res.fit_radial_range_mm[0] == pytest.approx(F / 2) and res.to_json()["footprint_mm"] == F
+        err = max(e["max_cdf_error"] for e in res.fit_error)
+        assert err <= prev + 1e-3, (F, err, prev)
+        prev = err
+    assert res.n_lobes == 1 and err < 1e-3 and res.cycles_R_total == pytest.approx(whole.cycles_R_total, rel=1e-6)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="--footprint-mm"):
+            bake(p, "skin", model="multipole", footprint_mm=bad)
+
+
+def test_view_response_table_is_sane():
+    """The measured view-angle table: ratio 1 along the normal, growing towards grazing views, more for darker
+    channels (fewer scatterings, the start depth matters more); its area mean over a sphere lies between the
+    normal's and the 85° value (∫₀¹ 2μ dμ = 1 weights)."""
+    from multilayer_skin.addon.bake.cycles_model import METHODS, view_response
+
+    table = view_response()
+    for m in METHODS:
+        rows = table.ratio[m]
+        assert np.allclose(rows[:, 0], 1.0) and np.all(np.diff(rows, axis=1) >= -2e-3)
+        assert np.all(np.diff(rows[:, -1]) < 0)  # darker skin, larger ratio
+        for t in (0.1, 0.4, 0.8):
+            mean = table.object_mean(m, t)
+            assert 1.0 < mean < float(table.ratio_at(m, t, 85.0))
+
+
 def test_lookup_error_at_off_sample_points():
     from multilayer_skin.addon.bake.lookup import build_lookup, lookup_error
 
@@ -166,6 +202,30 @@ def test_closed_loop_cycles_total(baked):
     measured, noise = measure_baked_cdf(baked.to_json(), [20.0], seeds=(3, 4), samples=1024)
     claim = np.array(baked.cycles_R_total)
     assert np.all(np.abs(measured[:, 0] - claim) <= 0.015 * claim + 4 * noise[:, 0]), (measured[:, 0], claim, noise)
+
+
+@pytest.mark.slow
+def test_view_angle_response_of_a_baked_skin(baked):
+    """Closed loop of the view-angle table with another material: the baked group (its own lobe albedos, specular
+    off) renders at 60° from the normal what the table predicts for its normal-view totals, within 1 % + noise."""
+    pytest.importorskip("bpy")
+    import bpy
+    from multilayer_skin.addon.bake.cycles_model import view_response
+    from multilayer_skin.addon.blender import cycles_harness as H
+    from multilayer_skin.nodes.skin_group import apply_to_material
+
+    def make():
+        mat = bpy.data.materials.new("baked")
+        node = apply_to_material(mat, baked.to_json(), None, 0.4, 1.0)
+        for inner in node.node_tree.nodes:
+            if inner.bl_idname == "ShaderNodeBsdfPrincipled":
+                inner.inputs["Specular IOR Level"].default_value = 0.0
+        return mat
+
+    vals = H.view_response(make, [0.0, 60.0], samples=512)
+    got = vals[1] / vals[0]
+    want = np.array([view_response().ratio_at(baked.method, t, 60.0) for t in vals[0]])
+    assert got == pytest.approx(want, abs=0.01 + 0.005), (got, want)
 
 
 @pytest.mark.slow

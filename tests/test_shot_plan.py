@@ -39,9 +39,14 @@ def test_identical_responses_have_no_error_and_brdf_sees_no_blur_at_coarse_footp
     assert pattern_delta_e(hat, hat, k, 0.1, "Linear Rec.709") == 0.0
     far, near = plan_skin(SKIN, (20.0, 40.0)), plan_skin(SKIN, (0.05, 0.1))
     brdf = lambda p: next(c for c in p["candidates"] if c["model"] == "brdf")  # noqa: E731
-    assert far["chosen"] == "brdf" and brdf(far)["predicted_delta_e"] < 0.5
-    assert near["chosen"] != "brdf" and brdf(near)["predicted_delta_e"] > 5.0  # a close-up resolves the blur
+    assert brdf(far)["blur_delta_e"] < 0.5  # no blur is resolved far away ...
+    # ... but Cycles' random walk still brightens towards grazing views and a Lambertian stand-in does not
+    assert brdf(far)["predicted_delta_e"] == pytest.approx(brdf(far)["blur_delta_e"] + brdf(far)["view_angle_delta_e"])
+    assert brdf(far)["view_angle_delta_e"] == brdf(near)["view_angle_delta_e"] > 0.5  # the same at any distance
+    assert far["chosen"] != "brdf" and far["max_lobes"] == 1 and far["radial_range_mm"][0] == pytest.approx(10.0)
+    assert near["chosen"] != "brdf" and brdf(near)["blur_delta_e"] > 5.0  # a close-up resolves the blur
     assert near["predicted_delta_e"] <= 1.0 and near["time_saved_ms"] >= 0.0
+    assert near["radial_range_mm"][0] < 0.05 and near["fit_error"] >= far["fit_error"]
     for bad in ((0.0, 1.0), (2.0, 1.0), (float("nan"), 1.0)):
         with pytest.raises(InputError, match="--footprint-mm"):
             plan_skin(SKIN, bad)
@@ -124,7 +129,9 @@ def test_cli_plan_and_bake_footprint_contracts(tmp_path):
     res = run("bake", "--preset", "fitzpatrick_iii", "--footprint-mm", "30", "--json")
     assert res.returncode == 0, res.stderr
     bake = json.loads(res.stdout)
-    assert bake["plan"]["chosen"] == "brdf" and bake["plan"]["footprint_mm_per_px"] == [30.0, 30.0]
+    assert bake["plan"]["footprint_mm_per_px"] == [30.0, 30.0] and bake["model"] == bake["plan"]["model"]
+    assert bake["footprint_mm"] == 30.0 and bake["fit_radial_range_mm"][0] == pytest.approx(15.0)
+    assert bake["n_lobes"] <= bake["plan"]["max_lobes"] and bake["plan"]["radial_range_mm"][0] == pytest.approx(15.0)
     for bad in (["--footprint-mm", "-1"], ["--footprint-mm", "1", "--model", "multipole"]):
         res = run("bake", "--preset", "fitzpatrick_iii", *bad)
         assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
@@ -144,16 +151,16 @@ def test_plan_shot_operator_writes_the_readout_and_applies(tmp_path):
         s = mat.multilayer_skin
         assert s.shot_plan.startswith("this shot: 3.6–3.6 mm/px;") and "ΔE" in s.shot_plan
         assert s.model in ("multipole", "multipole-ad", "pbd-ad", "transport")
+        assert s.footprint_mm == pytest.approx(3.6, rel=1e-5) and s.max_lobes >= 1  # the bake fits what pixels see
     finally:
         multilayer_skin.unregister()
 
 
 @pytest.mark.slow
 def test_predicted_error_is_conservative_against_renders(tmp_path):
-    """A close-up and a far shot of the default scene's head (tiny frames): at the close-up the plan's SSS choice
-    rendered against the best model, same seed, differs by no more than predicted plus the renders' noise
-    floor; the far shot needs no subsurface model (BRDF only). (BRDF only against the random walk also differs
-    in the exit's angular spread, which the prediction does not model: README "Known limits".)"""
+    """A close-up and a far shot of the default scene's head (tiny frames): the plan's choice rendered against the
+    best model, same seed, differs by no more than predicted plus the renders' noise floor, and so does BRDF only
+    (its blur error plus the view-angle term) at both distances."""
     pytest.importorskip("bpy")
     from multilayer_skin.addon.blender.shot_check import check_distances
 
@@ -161,5 +168,6 @@ def test_predicted_error_is_conservative_against_renders(tmp_path):
                            out_dir=tmp_path)
     close, far = rows
     assert close["footprint_mm_per_px"][0] < far["footprint_mm_per_px"][0]
-    assert close["chosen"] != "brdf" and far["chosen"] == "brdf"
-    assert close["predicted_delta_e"] >= close["measured_delta_e"] - close["noise_floor_delta_e"], close
+    for row in (close, far):
+        assert row["chosen"] != "brdf" and row["conservative"] and row["brdf_conservative"], row
+    assert far["brdf_measured_delta_e"] > far["measured_delta_e"]  # the view-angle term is real, not noise

@@ -7,13 +7,14 @@ Nothing here imports bpy; :mod:`nodes.skin_group` writes the result into a node 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError
-from ..physics.models import BEST_MODEL, usable_model
+from ..physics.models import BEST_MODEL, DEFAULT_TOLERANCE, usable_model
 from ..physics.profile import Profile, compute_profile
 from ..skin.colour_pipeline import rgb_weights
 from ..skin.spectral_profile import ColourSettings, skin_profile, to_rgb_profile
@@ -41,6 +42,10 @@ class BakeResult:
     timing_ms: float
     fit: FitResult | None = field(default=None, repr=False)
     target: Profile | None = field(default=None, repr=False)
+    #: [first, last] radius (mm) at which the fit compared CDFs (over all channels)
+    fit_radial_range_mm: list[float] = field(default_factory=list)
+    #: mm of skin per pixel the fit was restricted to (None: the whole profile)
+    footprint_mm: float | None = None
 
     def to_json(self) -> dict:
         return {
@@ -54,12 +59,14 @@ class BakeResult:
             "model": self.model,
             "semantics": self.semantics,
             "n_lobes": self.n_lobes,
+            "fit_radial_range_mm": self.fit_radial_range_mm,
+            "footprint_mm": self.footprint_mm,
             "timing_ms": self.timing_ms,
         }
 
 
 def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSettings | None = None,
-               combine: str = "aware") -> tuple[Profile, list[str]]:
+               combine: str = "aware", profile_tolerance: float = DEFAULT_TOLERANCE) -> tuple[Profile, list[str]]:
     """The RGB target profile on a fine radial grid, plus notes about model fallbacks."""
     notes = []
     settings = settings or ColourSettings()
@@ -70,8 +77,9 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
 
     def profile_at(r):
         if kind == "skin":
-            return skin_profile(source, r, settings=settings, model=model, combine=combine)[0]
-        prof = compute_profile(source, r, model=model, combine=combine)
+            return skin_profile(source, r, settings=settings, model=model, combine=combine,
+                                tolerance=profile_tolerance)[0]
+        prof = compute_profile(source, r, model=model, combine=combine, tolerance=profile_tolerance)
         if source.wavelengths_nm is not None:
             prof = to_rgb_profile(prof, rgb_weights(np.array(source.wavelengths_nm), settings.illuminant,
                                                     settings.working_space))
@@ -86,28 +94,18 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
     return profile_at(fine), notes
 
 
-def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
-         max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
-         settings: ColourSettings | None = None, min_lobes: int = 1) -> BakeResult:
-    """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
+def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DEFAULT_MAX_LOBES,
+                 tolerance: float = DEFAULT_FIT_TOLERANCE, min_lobes: int = 1,
+                 footprint_mm: float | None = None) -> tuple[str, FitResult, float, np.ndarray]:
+    """The lobe search of a bake on an RGB target: (method, fit, worst CDF error, comparison radii (3, P) mm).
 
-    ``method=None`` tries both random-walk methods and keeps the better fit. ``min_lobes`` = ``max_lobes``
-    fixes the lobe count (used by the map lookups, whose samples must match the preset's bake).
+    Each method gets 1 … ``max_lobes`` lobes until the fit is within ``tolerance`` or another lobe no longer pays.
+    ``footprint_mm`` (mm of skin per pixel): the fit compares CDFs from half a pixel outward only, since what lies
+    inside is averaged by the pixel (its energy still counts, through C at the first radius).
     """
-    t0 = time.perf_counter()
-    sem = semantics(blender_version)
-    if method is not None and method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}", where="--method")
-    if not (isinstance(max_lobes, int) and 1 <= max_lobes <= 4):
-        raise InputError(f"must be an integer in 1–4, got {max_lobes!r}", where="--max-lobes")
-    if not (0 < tolerance <= 1):
-        raise InputError(f"fit tolerance must be in (0, 1], got {tolerance!r}", where="--tolerance")
-    target, warnings = rgb_target(source, kind, model, settings)
     totals = target.R_total
-    if np.any(totals <= 0):
-        raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
     cdf = profile_cdf(target)
-    radii = comparison_radii(target.r_mm, cdf, totals)
+    radii = comparison_radii(target.r_mm, cdf, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
     tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
     cal = calibration()
     best = None
@@ -122,7 +120,36 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
             if score <= tolerance or (previous is not None and score > 0.9 * previous):
                 break  # within tolerance, or another lobe no longer pays (the walk's near-field cusp is shared)
             previous = score
-    m, fit, score = best
+    return (*best, radii)
+
+
+def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
+         max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
+         settings: ColourSettings | None = None, min_lobes: int = 1, footprint_mm: float | None = None,
+         profile_tolerance: float = DEFAULT_TOLERANCE) -> BakeResult:
+    """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
+
+    ``method=None`` tries both random-walk methods and keeps the better fit. ``min_lobes`` = ``max_lobes``
+    fixes the lobe count (used by the map lookups, whose samples must match the preset's bake).
+    ``footprint_mm``: fit only what pixels of that size resolve (:func:`search_lobes`). ``profile_tolerance``: the
+    target profile's (``tolerance`` is the fit's).
+    """
+    t0 = time.perf_counter()
+    sem = semantics(blender_version)
+    if method is not None and method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}", where="--method")
+    if not (isinstance(max_lobes, int) and 1 <= max_lobes <= 4):
+        raise InputError(f"must be an integer in 1–4, got {max_lobes!r}", where="--max-lobes")
+    if not (0 < tolerance <= 1):
+        raise InputError(f"fit tolerance must be in (0, 1], got {tolerance!r}", where="--tolerance")
+    if footprint_mm is not None and not (isinstance(footprint_mm, (int, float)) and 0 < footprint_mm < math.inf):
+        raise InputError(f"must be finite mm per pixel > 0, got {footprint_mm!r}", where="--footprint-mm")
+    target, warnings = rgb_target(source, kind, model, settings, profile_tolerance=profile_tolerance)
+    totals = target.R_total
+    if np.any(totals <= 0):
+        raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
+    cal = calibration()
+    m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm)
     if score > tolerance:
         warnings.append(f"fit error {score:.3f} exceeds the tolerance {tolerance:g} with up to {max_lobes} lobe(s)")
     for c, name in enumerate("RGB"):
@@ -141,4 +168,5 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
                "total_error": float(fit.total_error[c])} for c in range(3)]
     return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
                       [float(x) for x in fit.cycles_total], [float(x) for x in totals], errors, warnings, model,
-                      sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target)
+                      sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,
+                      [float(radii.min()), float(radii.max())], footprint_mm)

@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import InputError
 
 DATA = Path(__file__).resolve().parent / "data" / "cycles_calibration.json"
+VIEW_DATA = Path(__file__).resolve().parent / "data" / "cycles_view_response.json"
 METHODS = ("RANDOM_WALK", "RANDOM_WALK_SKIN")
 #: Oldest Blender the extension supports (blender_manifest.toml).
 MIN_VERSION = (4, 2)
@@ -167,6 +168,41 @@ def calibration(path: str = str(DATA)) -> dict[str, Response]:
         out[method] = Response(method, np.array(d["albedo"]), np.array(d["a_over_r"]), np.array(d["cdf"]),
                                np.array(d["total"]), {k: v for k, v in data.items() if k != "methods"})
     return out
+
+
+@dataclass(frozen=True)
+class ViewResponse:
+    """How much brighter Cycles' random walk renders seen ``angles_deg`` from the normal than along it, per method and
+    normal-view total (``scripts/calibrate_view_angle.py``; a Lambertian surface renders the same at every angle)."""
+
+    angles_deg: np.ndarray  # (nθ,)
+    total_normal: dict[str, np.ndarray]  # method → (nA,) rendered total along the normal
+    ratio: dict[str, np.ndarray]  # method → (nA, nθ)
+
+    def ratio_at(self, method: str, total: float, angle_deg) -> np.ndarray:
+        """Ratio for a normal-view ``total`` (clamped to the measured range) at ``angle_deg`` (≥ 85°: the 85° value)."""
+        t, rows = self.total_normal[method], self.ratio[method]
+        row = np.array([np.interp(float(total), t, rows[:, j]) for j in range(rows.shape[1])])
+        return np.interp(angle_deg, self.angles_deg, row)
+
+    def object_mean(self, method: str, total: float, n: int = 256) -> float:
+        """The ratio averaged over a rounded object's projected area: ∫₀¹ ratio(arccos μ) 2μ dμ (each view cosine μ
+        weighted by the area it covers in an orthographic view of a sphere)."""
+        mu = (np.arange(n) + 0.5) / n
+        return float(np.mean(self.ratio_at(method, total, np.degrees(np.arccos(mu))) * 2.0 * mu))
+
+
+@lru_cache(maxsize=1)
+def view_response(path: str = str(VIEW_DATA)) -> ViewResponse:
+    """The shipped view-angle table (see ``scripts/calibrate_view_angle.py``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("missing Cycles view-angle table; run scripts/calibrate_view_angle.py", where=str(p))
+    data = json.loads(p.read_text())
+    methods = data["methods"]
+    return ViewResponse(np.array(data["angles_deg"], float),
+                        {m: np.array(d["total_normal"], float) for m, d in methods.items()},
+                        {m: np.array(d["ratio"], float) for m, d in methods.items()})
 
 
 def to_version(method: str, albedo: np.ndarray, radius_mm: np.ndarray, sem: Semantics, g: float = 0.0):

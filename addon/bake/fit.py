@@ -59,14 +59,15 @@ def profile_cdf(profile) -> np.ndarray:
     return cdf * (profile.R_total / np.maximum(cdf[:, -1], 1e-300))[:, None]
 
 
-def comparison_radii(r_mm: np.ndarray, cdf: np.ndarray, total: np.ndarray) -> np.ndarray:
-    """Per channel, N_POINTS log-spaced radii spanning CDF_RANGE of the normalised target."""
+def comparison_radii(r_mm: np.ndarray, cdf: np.ndarray, total: np.ndarray, r_min: float = 0.0) -> np.ndarray:
+    """Per channel, N_POINTS log-spaced radii spanning CDF_RANGE of the normalised target, from ``r_min`` (mm) at
+    least."""
     out = np.zeros((cdf.shape[0], N_POINTS))
     for c in range(cdf.shape[0]):
         u = cdf[c] / total[c]
-        lo = np.interp(CDF_RANGE[0], u, r_mm)
-        hi = np.interp(CDF_RANGE[1], u, r_mm)
-        out[c] = np.geomspace(max(lo, 1e-5), max(hi, 2 * max(lo, 1e-5)), N_POINTS)
+        lo = max(float(np.interp(CDF_RANGE[0], u, r_mm)), r_min, 1e-5)
+        hi = float(np.interp(CDF_RANGE[1], u, r_mm))
+        out[c] = np.geomspace(lo, max(hi, 2 * lo), N_POINTS)
     return out
 
 

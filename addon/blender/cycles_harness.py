@@ -200,6 +200,38 @@ def cdf_rig(make_material, samples: int = 4096, seed: int = 0) -> CdfRig:
     return CdfRig(sc, slab, material, None, path)
 
 
+def view_response(make_material, angles_deg, samples: int = 1024, seed: int = 0, size: int = 16) -> np.ndarray:
+    """Mean RGB (len(angles), 3) a thick slab renders under a uniform white world, seen by an orthographic camera
+    ``angles_deg`` from its normal (1 scene unit = 1 mm; the slab is 2 m wide, 0.2 m deep).
+
+    A Lambertian surface renders its albedo at every angle here; Cycles' random walk does not (its walk starts along
+    the refracted view ray, so a grazing view starts it shallow and more light finds the way out): the ratio to the
+    normal view is what a BRDF-only stand-in misses.
+    """
+    bpy = _bpy()
+    sc = reset_scene(samples, seed)
+    sc.world = uniform_world("white", (1.0, 1.0, 1.0))
+    sc.render.resolution_x = sc.render.resolution_y = size
+    slab = _box("slab", 2000.0, 200.0, AXIS_OFFSET)
+    slab.data.materials.append(make_material())
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 10.0
+    cam = bpy.data.objects.new("cam", cam_data)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    path = os.path.join(tempfile.mkdtemp(prefix="mls_view_"), "view.exr")
+    sc.render.filepath = path
+    out = []
+    for angle in angles_deg:
+        t = math.radians(float(angle))
+        cam.location = (0.0, -50.0 * math.sin(t), 50.0 * math.cos(t))
+        cam.rotation_euler = (t, 0.0, 0.0)
+        bpy.ops.render.render(write_still=True)
+        out.append(read_exr_mean(path))
+    return np.array(out)
+
+
 def read_exr_mean(path: str) -> np.ndarray:
     """Mean RGB of an EXR (OpenImageIO)."""
     import OpenImageIO as oiio

@@ -72,7 +72,8 @@ def draw_skin(layout, context) -> None:
     _draw_colour(layout, s)
     _section(layout, s, "Surface", "MATERIAL", ("eta", "anisotropy", "roughness"))
     box, col = _section(layout, s, "Bake", "NODETREE",
-                        ("model", "method", "target_version", "max_lobes", "tolerance", "use_scene_units"))
+                        ("model", "method", "target_version", "max_lobes", "tolerance", "footprint_mm",
+                         "use_scene_units"))
     _prop_unless(col, s, "mm_per_unit", s.use_scene_units)
     col.prop(s, "live_update")
     row = box.row(align=True)

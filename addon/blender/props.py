@@ -243,6 +243,10 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
                              default=0.03, min=0.001, max=1.0)
     max_lobes: IntProperty(name="Max Lobes", default=1, min=1, max=4,
                            description="random-walk lobes at most (more only where the error demands)")
+    footprint_mm: FloatProperty(name="Pixel Footprint", default=0.0, min=0.0, max=1e6, unit="NONE",
+                                description="mm of skin per pixel of the shot the fit is for: it ignores what lies "
+                                            "inside half a pixel (0: fit the whole profile; Plan This Shot with "
+                                            "Apply sets it)", update=_on_change)
     model: EnumProperty(name="Model", items=[("transport", "Transport", "radiative transfer per spatial frequency; "
                                               "best measured"),
                                              ("pbd-ad", "Beam Diffusion + exact totals", ""),

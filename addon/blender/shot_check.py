@@ -7,7 +7,8 @@ only: a diffuse Principled with the exact total) and the best model's bake, spec
 third of the best model with another seed. Measured error: the largest CIEDE2000 between the two
 settings' region means (a 3 × 3 grid over the head's pixels; one region when the head has fewer than
 100 px per region); noise floor: the same between the two
-seeds of the best model. The prediction is conservative where predicted ≥ measured − noise floor.
+seeds of the best model. The prediction is conservative where predicted ≥ measured − noise floor. BRDF only is
+rendered at every distance too (its predicted error, blur plus view angle, against its measured one), chosen or not.
 Needs bpy.
 """
 
@@ -89,7 +90,8 @@ def check_distances(params: SkinParameters, resolution=(96, 64), samples: int = 
         footprint = object_footprint(sc, cam, head, S.MM_PER_UNIT)
         plan = plan_skin(params, footprint, budget_de, settings)
         images = {}
-        for label, model in (("chosen", plan["model"]), ("best", BEST_MODEL)):
+        runs = [("chosen", plan["model"]), ("best", BEST_MODEL)] + ([("brdf", "brdf")] if plan["model"] != "brdf" else [])
+        for label, model in runs:
             if model == "brdf":
                 mat = S.diffuse_material("BRDF", skin_total_rgb(params, settings), 0.4)
             else:
@@ -106,10 +108,14 @@ def check_distances(params: SkinParameters, resolution=(96, 64), samples: int = 
         means = {k: region_means(v[..., :3], mask, n) for k, v in images.items()}
         measured = float(np.max(delta_e2000(means["chosen"], means["best"])))
         noise = float(np.max(delta_e2000(means["best_seed2"], means["best"])))
+        brdf = next(c for c in plan["candidates"] if c["model"] == "brdf")
+        brdf_measured = float(np.max(delta_e2000(means.get("brdf", means["chosen"]), means["best"])))
         rows.append({"shot": name, "distance_units": dist, "footprint_mm_per_px": list(footprint),
                      "chosen": plan["chosen"], "predicted_delta_e": plan["predicted_delta_e"],
                      "measured_delta_e": measured, "noise_floor_delta_e": noise,
                      "conservative": plan["predicted_delta_e"] >= measured - noise,
                      "time_saved_ms": plan["time_saved_ms"], "regions": int(len(means["best"])),
+                     "brdf_predicted_delta_e": brdf["predicted_delta_e"], "brdf_measured_delta_e": brdf_measured,
+                     "brdf_conservative": brdf["predicted_delta_e"] >= brdf_measured - noise,
                      "seconds": time.time() - t0, "images": {k: str(out / f"{name}_{k}.exr") for k in images}})
     return rows

@@ -121,11 +121,16 @@ def plan_row(material, footprint, plan: dict | None, kind: str) -> dict:
 
 
 def apply_plan(material, row: dict) -> None:
-    """Set the material's model to the plan's (BRDF only keeps the cheapest SSS model and says so)."""
+    """Set the material's model, lobe count and pixel footprint to the plan's (BRDF only keeps the cheapest SSS
+    model and says so)."""
     if "model" not in row:
         return
+    s = material.multilayer_skin
     model = row["model"] if row["model"] != "brdf" else "multipole"
-    material.multilayer_skin.model = model
+    s.model = model
+    s.footprint_mm = float(row["footprint_mm_per_px"][0])
+    if row.get("max_lobes"):
+        s.max_lobes = int(row["max_lobes"])
     row["applied_model"] = model
     if row["model"] == "brdf":
         row["note"] = "BRDF only is within budget; the cheapest SSS model is set (a bake still writes lobes)"

@@ -8,9 +8,15 @@ setting is the largest CIEDE2000 (working space) between its colours and the bes
 resolved frequencies, at the pattern's peak and trough, for a half-contrast pattern (c = ½: a lit
 feature against its half-lit surroundings). The finest footprint of a shot is the worst case.
 
+BRDF only has a second error that no footprint removes: Cycles' random walk brightens towards grazing views
+and a Lambertian surface does not (measured, ``scripts/calibrate_view_angle.py``); its ΔE over a rounded
+object's projected area (:func:`view_angle_delta_e`) is added to BRDF only's blur error (a bound: the two add
+at most).
+
 Settings: BRDF only (the exact total, no blur: R̂(k) = R̂(0)), the classic multipole, multipole and beam
-diffusion with exact totals, the best model at twice the spectral step, the best model; the chosen one is
-the fastest within budget, times measured here (cold: every model's memoised results cleared first).
+diffusion with exact totals, the best model at twice the spectral step and at a looser tolerance, the best
+model; the chosen one is the fastest within budget, times measured here (cold: every model's memoised results
+cleared first). Then the bake's lobe search on the chosen profile, over the radii the finest pixel resolves.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import time
 import numpy as np
 
 from ..errors import InputError
-from ..physics.models import BEST_MODEL
+from ..physics.models import BEST_MODEL, DEFAULT_TOLERANCE
 from ..skin.colour_pipeline import delta_e2000
 from ..skin.parameters import SkinParameters
 from ..skin.spectral_profile import DEFAULT_STEP_NM, ColourSettings, skin_profile, skin_total_rgb
@@ -67,6 +73,21 @@ def pattern_delta_e(hat_a: np.ndarray, hat_b: np.ndarray, k: np.ndarray, footpri
     return worst
 
 
+def view_angle_delta_e(totals: np.ndarray, working_space: str) -> float:
+    """CIEDE2000 between a Lambertian stand-in of total ``totals`` (RGB) and Cycles' random walk of the same normal-view
+    total, averaged over a rounded object's projected area (:meth:`..bake.cycles_model.ViewResponse.object_mean`; the
+    larger of the two random-walk methods). The walk brightens towards grazing views (+2–4 % at 30°, +8–26 % at 75°,
+    measured), a Lambertian surface does not; this does not shrink with distance."""
+    from ..bake.cycles_model import METHODS, view_response
+
+    table = view_response()
+    worst = 0.0
+    for method in METHODS:
+        walk = np.array([t * table.object_mean(method, t) for t in totals])
+        worst = max(worst, float(delta_e2000(np.asarray(totals, float)[None, :], walk[None, :], working_space)[0]))
+    return worst
+
+
 def _cold(fn):
     """``fn()`` and its time (ms) with every model's memoised results forgotten (what a new skin costs)."""
     from ..physics.models import REGISTRY
@@ -78,12 +99,18 @@ def _cold(fn):
     return out, (time.perf_counter() - t0) * 1e3
 
 
-#: (name, model, spectral step) of the SSS settings a plan weighs against BRDF only.
-def sss_settings(best_model: str = BEST_MODEL) -> list[tuple[str, str, float]]:
-    return [("multipole", "multipole", DEFAULT_STEP_NM), ("multipole-ad", "multipole-ad", DEFAULT_STEP_NM),
-            ("pbd-ad", "pbd-ad", DEFAULT_STEP_NM), (f"{best_model} at {2 * DEFAULT_STEP_NM:g} nm", best_model,
-                                                       2 * DEFAULT_STEP_NM),
-            (best_model, best_model, DEFAULT_STEP_NM)]
+#: The looser profile tolerance a plan weighs for the best model (its quadrature and k-grid; 1.5× faster for
+#: transport on the skin presets, totals unchanged).
+LOOSE_TOLERANCE = 1e-3
+
+
+def sss_settings(best_model: str = BEST_MODEL) -> list[tuple[str, str, float, float]]:
+    """(name, model, spectral step nm, profile tolerance) of the SSS settings a plan weighs against BRDF only."""
+    d, t = DEFAULT_STEP_NM, DEFAULT_TOLERANCE
+    return [("multipole", "multipole", d, t), ("multipole-ad", "multipole-ad", d, t), ("pbd-ad", "pbd-ad", d, t),
+            (f"{best_model} at {2 * d:g} nm", best_model, 2 * d, t),
+            (f"{best_model} at tolerance {LOOSE_TOLERANCE:g}", best_model, d, LOOSE_TOLERANCE),
+            (best_model, best_model, d, t)]
 
 
 def check_footprint(footprint_mm: tuple[float, float]) -> tuple[float, float]:
@@ -109,23 +136,35 @@ def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_
     ref = frequency_response(best.r_mm, best.R, best.R_total, k)
     _, brdf_ms = _cold(lambda: skin_total_rgb(params, colour(DEFAULT_STEP_NM), model=best_model))
     brdf = np.repeat(ref[:, :1], k.size, axis=1)  # the exact total at every frequency: no blur
-    candidates = [{"setting": "brdf", "model": "brdf", "spectral_step_nm": DEFAULT_STEP_NM,
-                   "predicted_delta_e": pattern_delta_e(brdf, ref, k, lo, settings.working_space),
+    blur_de = pattern_delta_e(brdf, ref, k, lo, settings.working_space)
+    view_de = view_angle_delta_e(ref[:, 0], settings.working_space)
+    candidates = [{"setting": "brdf", "model": "brdf", "spectral_step_nm": DEFAULT_STEP_NM, "tolerance": None,
+                   "predicted_delta_e": blur_de + view_de, "blur_delta_e": blur_de, "view_angle_delta_e": view_de,
                    "time_ms": brdf_ms}]
-    for name, model, step in sss_settings(best_model):
+    profiles = {}
+    for name, model, step, tol in sss_settings(best_model):
         if name == best_model:
             prof, ms = best, best_ms
         else:
-            (prof, _), ms = _cold(lambda: skin_profile(params, settings=colour(step), model=model))  # noqa: B023
+            (prof, _), ms = _cold(lambda: skin_profile(params, settings=colour(step), model=model,  # noqa: B023
+                                                       tolerance=tol))  # noqa: B023
+        profiles[name] = prof
         hat = frequency_response(prof.r_mm, prof.R, prof.R_total, k)
-        candidates.append({"setting": name, "model": model, "spectral_step_nm": step,
+        candidates.append({"setting": name, "model": model, "spectral_step_nm": step, "tolerance": tol,
                            "predicted_delta_e": 0.0 if prof is best else
                            pattern_delta_e(hat, ref, k, lo, settings.working_space), "time_ms": ms})
     within = [c for c in candidates if c["predicted_delta_e"] <= budget_de]
     chosen = min(within, key=lambda c: c["time_ms"])
+    lobes = fit_range = fit_error = None
+    if chosen["model"] != "brdf":  # the bake's lobe search on what these pixels resolve (from half the finest one)
+        from ..bake.bake import search_lobes
+
+        _, fit, fit_error, radii = search_lobes(profiles[chosen["setting"]], footprint_mm=lo)
+        lobes, fit_range = len(fit.lobes), [float(radii.min()), float(radii.max())]
     return {"footprint_mm_per_px": [lo, hi], "budget_delta_e": budget_de, "chosen": chosen["setting"],
             "model": chosen["model"], "spectral_step_nm": chosen["spectral_step_nm"],
-            "predicted_delta_e": chosen["predicted_delta_e"], "max_lobes": 1,
+            "predicted_delta_e": chosen["predicted_delta_e"], "max_lobes": lobes, "radial_range_mm": fit_range,
+            "fit_error": fit_error, "tolerance": chosen["tolerance"],
             "time_ms": chosen["time_ms"], "full_time_ms": best_ms,
             "time_saved_ms": best_ms - chosen["time_ms"], "candidates": candidates,
             "nyquist_per_mm": float(k[-1]),
