@@ -143,6 +143,27 @@ def test_half_space_profiles_integrate_to_their_totals(case):
         assert np.all(np.abs(got - want) <= 0.03 * prof.R_total + 1e-6), (model, got, want, prof.warnings)
 
 
+def test_transport_totals_agree_with_adding_doubling_on_random_stacks():
+    """Issue #19 found multipole and transport totals more than 2× apart in 42 of 192 random channels. The exact
+    adding-doubling totals (iadpython, a second method) side with transport: on 40 seeded random one-index
+    stacks its R and T are within 5 % + 0.01 (the multipole, a diffusion model, is not in near-transparent films;
+    it warns there, and multipole-ad carries the exact totals)."""
+    from multilayer_skin.addon.physics.adding_doubling import stack_totals
+    from multilayer_skin.addon.studies.robustness import random_stack
+
+    rng, done = np.random.default_rng(11), 0
+    while done < 40:
+        stack = random_stack(rng, one_index=True)
+        try:
+            R_ad, T_ad = stack_totals(stack)
+        except InputError:  # adding-doubling's own limits (η below the medium above, other media below)
+            continue
+        R, T = get_model("transport").totals(stack)[:2]
+        assert np.all(np.abs(R - R_ad) <= 0.05 * R_ad + 0.01), (stack_to_dict(stack), R, R_ad)
+        assert np.all(np.abs(T - T_ad) <= 0.05 * T_ad + 0.01), (stack_to_dict(stack), T, T_ad)
+        done += 1
+
+
 def test_violations_detects_broken_invariants():
     """The checker itself: a profile that loses energy, goes negative or breaks R + T ≤ 1 is flagged."""
     from multilayer_skin.addon.physics.profile import compute_profile
