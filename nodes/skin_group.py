@@ -201,6 +201,8 @@ def apply_to_material(material, bake: dict, lookups: dict | None = None, roughne
     the tree, unlinked, and ``notes`` says so. A re-bake leaves the wiring as the user has it (it only updates
     the group's values). A new group is named after the material (:func:`group_name`).
     """
+    if material.node_tree is None:  # Blender 4.x: a new material has no nodes until use_nodes is set
+        material.use_nodes = True
     existing = find_group(material)
     ng = build_group(bake, lookups, roughness, existing)
     if existing is None:

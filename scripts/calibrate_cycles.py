@@ -69,7 +69,8 @@ def main() -> int:
         "anisotropy": 0.0,
         "samples": args.samples,
         "noise": "about +-0.001 per value at 4096 samples",
-        "applies_to": "Blender 4.2-5.1 RANDOM_WALK / RANDOM_WALK_SKIN, 5.2+ RANDOM_WALK_LEGACY (same formulas)",
+        "applies_to": f"bakes for Blender {bpy.app.version[0]}.{bpy.app.version[1]} up to the next version measured "
+                      "with the same SSS semantics (cycles_model.calibration_for)",
         "methods": methods,
     }
     Path(args.out).write_text(json.dumps(out, indent=1))

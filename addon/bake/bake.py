@@ -18,7 +18,7 @@ from ..physics.models import BEST_MODEL, DEFAULT_TOLERANCE, usable_model
 from ..physics.profile import Profile, compute_profile
 from ..skin.colour_pipeline import rgb_weights
 from ..skin.spectral_profile import ColourSettings, skin_profile, to_rgb_profile
-from .cycles_model import METHODS, calibration, semantics, to_version
+from .cycles_model import METHODS, calibration, calibration_for, semantics, to_version
 from .fit import FitResult, comparison_radii, fit_lobes, profile_cdf
 
 DEFAULT_FIT_TOLERANCE = 0.03
@@ -46,6 +46,8 @@ class BakeResult:
     fit_radial_range_mm: list[float] = field(default_factory=list)
     #: mm of skin per pixel the fit was restricted to (None: the whole profile)
     footprint_mm: float | None = None
+    #: the Blender whose measured Cycles response the fit used
+    calibration_measured_in: str = ""
 
     def to_json(self) -> dict:
         return {
@@ -61,6 +63,7 @@ class BakeResult:
             "n_lobes": self.n_lobes,
             "fit_radial_range_mm": self.fit_radial_range_mm,
             "footprint_mm": self.footprint_mm,
+            "calibration_measured_in": self.calibration_measured_in,
             "timing_ms": self.timing_ms,
         }
 
@@ -95,9 +98,10 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
 
 
 def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DEFAULT_MAX_LOBES,
-                 tolerance: float = DEFAULT_FIT_TOLERANCE, min_lobes: int = 1,
-                 footprint_mm: float | None = None) -> tuple[str, FitResult, float, np.ndarray]:
-    """The lobe search of a bake on an RGB target: (method, fit, worst CDF error, comparison radii (3, P) mm).
+                 tolerance: float = DEFAULT_FIT_TOLERANCE, min_lobes: int = 1, footprint_mm: float | None = None,
+                 cal: dict | None = None) -> tuple[str, FitResult, float, np.ndarray]:
+    """The lobe search of a bake on an RGB target: (method, fit, worst CDF error, comparison radii (3, P) mm),
+    against the response table ``cal`` (default: the one measured in Blender 5.0).
 
     Each method gets 1 … ``max_lobes`` lobes until the fit is within ``tolerance`` or another lobe no longer pays.
     ``footprint_mm`` (mm of skin per pixel): the fit compares CDFs from half a pixel outward only, since what lies
@@ -107,7 +111,7 @@ def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DE
     cdf = profile_cdf(target)
     radii = comparison_radii(target.r_mm, cdf, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
     tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
-    cal = calibration()
+    cal = cal or calibration()
     best = None
     for m in ([method] if method else list(METHODS)):
         resp = cal[m]
@@ -148,8 +152,8 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     totals = target.R_total
     if np.any(totals <= 0):
         raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
-    cal = calibration()
-    m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm)
+    cal, native = calibration_for(sem)
+    m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm, cal)
     if score > tolerance:
         warnings.append(f"fit error {score:.3f} exceeds the tolerance {tolerance:g} with up to {max_lobes} lobe(s)")
     for c, name in enumerate("RGB"):
@@ -158,10 +162,13 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
             warnings.append(f"channel {name}: target total {totals[c]:.4f} is outside what {m} can render "
                             f"({rng.min():.3f}–{rng.max():.3f}); baked the nearest reachable value")
     warnings += list(sem.notes)
+    if not native:
+        warnings.append(f"no Cycles response measured for Blender {sem.version[0]}.{sem.version[1]}'s semantics: "
+                        "values converted from the 4.2–5.1 table")
     ior = float(source.eta if kind == "skin" else source.layers[0].eta)
     lobes = []
     for lobe in fit.lobes:
-        color, radius = to_version(m, lobe.albedo, lobe.radius_mm, sem)
+        color, radius = (lobe.albedo, lobe.radius_mm) if native else to_version(m, lobe.albedo, lobe.radius_mm, sem)
         lobes.append({"weight": float(lobe.weight), "base_color": [float(x) for x in color],
                       "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
     errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
@@ -169,4 +176,5 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
                       [float(x) for x in fit.cycles_total], [float(x) for x in totals], errors, warnings, model,
                       sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,
-                      [float(radii.min()), float(radii.max())], footprint_mm)
+                      [float(radii.min()), float(radii.max())], footprint_mm,
+                      str(cal[m].meta.get("blender_version", "?")))

@@ -77,8 +77,8 @@ def semantics(version) -> Semantics:
     if v < (5, 0):
         notes.append("before 5.0 every BSSRDF reached after a diffuse bounce becomes diffuse (indirect light is darker)")
     if v >= (5, 2):
-        return Semantics(v, "mfp-vdh", tuple(notes + ["5.2+: radius is the mean free path and Base Color uses the van de Hulst "
-                                        "inversion; values converted from the 4.x calibration"]))
+        return Semantics(v, "mfp-vdh", tuple(notes + ["5.2+: the Random Walk's radius is the mean free path and its "
+                                                      "Base Color uses the van de Hulst inversion"]))
     return Semantics(v, "legacy-4pi", tuple(notes))
 
 
@@ -156,9 +156,30 @@ class Response:
         return float(np.interp(target, tot, self.albedo)), True
 
 
-@lru_cache(maxsize=1)
+def measured_versions() -> dict[tuple[int, int], Path]:
+    """The Blender versions whose Cycles response was measured (``scripts/version_matrix.py --calibrate``):
+    ``data/cycles_calibration.json`` (pip bpy 5.0) and ``data/cycles_calibration_<major>.<minor>.json``."""
+    out = {(5, 0): DATA}
+    for p in DATA.parent.glob("cycles_calibration_*.json"):
+        out[parse_version(p.stem.rsplit("_", 1)[1])] = p
+    return dict(sorted(out.items()))
+
+
+def calibration_for(sem: "Semantics") -> tuple[dict[str, Response], bool]:
+    """The response table a bake for ``sem`` fits against: the one measured in the newest Blender not newer than
+    ``sem.version`` that reads SSS values the same way (4.2–4.5: 4.2's; 5.0–5.1: 5.0's; 5.2+: 5.2's). ``native``:
+    measured with ``sem``'s semantics, so the fitted values are written as they are; otherwise (no such table)
+    the 4.2–5.1 table is used and :func:`to_version` converts."""
+    same = [v for v in measured_versions() if v <= sem.version and semantics(v).name == sem.name]
+    if same:
+        return calibration(str(measured_versions()[max(same)])), True
+    legacy = [v for v in measured_versions() if semantics(v).name == "legacy-4pi"]
+    return calibration(str(measured_versions()[max(legacy)])), False
+
+
+@lru_cache(maxsize=8)
 def calibration(path: str = str(DATA)) -> dict[str, Response]:
-    """The shipped calibration table (see ``scripts/calibrate_cycles.py``)."""
+    """A shipped calibration table (see ``scripts/calibrate_cycles.py``); default the 5.0 one."""
     p = Path(path)
     if not p.is_file():
         raise InputError("missing Cycles calibration table; run scripts/calibrate_cycles.py", where=str(p))

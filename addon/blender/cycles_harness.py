@@ -52,6 +52,16 @@ def reset_scene(samples: int = 4096, seed: int = 0):
     return sc
 
 
+def new_material(name: str):
+    """``bpy.data.materials.new`` with its node tree in every version (4.x makes a node-less material until
+    ``use_nodes`` is set; 5.x always has nodes and deprecates the property)."""
+    bpy = _bpy()
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    return mat
+
+
 def uniform_world(name: str, rgb, strength: float = 1.0):
     """A world that emits ``rgb`` × ``strength`` everywhere, in every Blender version.
 
@@ -100,7 +110,7 @@ def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 51
     obj = bpy.data.objects.new(name, mesh)
     bpy.context.scene.collection.objects.link(obj)
     obj.visible_camera = False
-    mat = bpy.data.materials.new(name + "_black")
+    mat = new_material(name + "_black")
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (0, 0, 0, 1)
     bsdf.inputs["Specular IOR Level"].default_value = 0.0
@@ -111,7 +121,7 @@ def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 51
 def empty_material(name: str):
     """A new material with only a Material Output node; returns (material, output node)."""
     bpy = _bpy()
-    mat = bpy.data.materials.new(name)
+    mat = new_material(name)
     nt = mat.node_tree
     for n in list(nt.nodes):
         nt.nodes.remove(n)
@@ -257,7 +267,7 @@ def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 20
     from ...nodes.skin_group import apply_to_material
 
     def make():
-        mat = bpy.data.materials.new("baked")
+        mat = new_material("baked")
         node = apply_to_material(mat, bake_json, lookups, 0.4, 1.0)
         if maps is not None:
             node.inputs["Melanin Map"].default_value, node.inputs["Hemoglobin Map"].default_value = maps

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from .cycles_harness import new_material
+
 #: The head is 2 units ≈ 200 mm across.
 MM_PER_UNIT = 100.0
 SKIN_OBJECTS = ("Head", "Ear", "Swatch")
@@ -133,7 +135,7 @@ def assign(material, objects=None) -> None:
 def diffuse_material(name: str, rgb, roughness: float):
     """(1) BRDF only: a Principled surface with no subsurface and the same total diffuse reflectance."""
     bpy = _bpy()
-    mat = bpy.data.materials.new(name)
+    mat = new_material(name)
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
     bsdf.inputs["Roughness"].default_value = roughness
@@ -144,7 +146,7 @@ def diffuse_material(name: str, rgb, roughness: float):
 def default_skin_material(name: str, rgb, roughness: float):
     """(5) What a user gets by hand: Random Walk (Skin) with Blender's default radius and scale."""
     bpy = _bpy()
-    mat = bpy.data.materials.new(name)
+    mat = new_material(name)
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.subsurface_method = "RANDOM_WALK_SKIN"
     bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
@@ -158,7 +160,7 @@ def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: fl
     bpy = _bpy()
     from ...nodes.skin_group import apply_to_material, find_group
 
-    mat = bpy.data.materials.new(name)
+    mat = new_material(name)
     apply_to_material(mat, bake_json, None, roughness, mm_per_unit or MM_PER_UNIT)
     find_group(mat).name = f"Multilayer Skin ({name})"
     return mat
