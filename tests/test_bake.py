@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 from multilayer_skin.addon.bake.bake import bake
-from multilayer_skin.addon.bake.cycles_model import atan_fit_albedo, calibration, semantics, van_de_hulst_color
+from multilayer_skin.addon.bake.cycles_model import (atan_fit_albedo, calibration, semantics, to_version,
+                                                     van_de_hulst_color)
 from multilayer_skin.addon.errors import InputError
 from multilayer_skin.addon.skin.presets import load_library
 
@@ -44,12 +45,17 @@ def test_version_switch():
     old = bake(params, "skin", blender_version="5.0", method="RANDOM_WALK", max_lobes=1)
     new = bake(params, "skin", blender_version="5.2", method="RANDOM_WALK", max_lobes=1)
     assert old.semantics == "legacy-4pi" and new.semantics == "mfp-vdh"
-    r_old, r_new = np.array(old.lobes[0]["radius_mm"]), np.array(new.lobes[0]["radius_mm"])
-    assert r_new == pytest.approx(r_old / (4 * math.pi))
-    # same single-scattering albedo through each version's own inversion (van de Hulst forward form, physics.md §6.2)
-    alpha = atan_fit_albedo(np.array(old.lobes[0]["base_color"]))
-    s = np.sqrt(1 - alpha)
-    assert new.lobes[0]["base_color"] == pytest.approx((1 - s) * (1 - 0.139 * s) / (1 + 1.17 * s))
+    assert old.calibration_measured_in.startswith("5.0") and new.calibration_measured_in.startswith("5.2")
+    # the conversion for a 5.2 walk without a 5.2 table: same σt (radius / 4π) and the same single-scattering
+    # albedo through each version's own inversion (van de Hulst forward form, physics.md §6.2)
+    color, radius = to_version("RANDOM_WALK", np.array(old.lobes[0]["base_color"]),
+                               np.array(old.lobes[0]["radius_mm"]), semantics("5.2"))
+    assert radius == pytest.approx(np.array(old.lobes[0]["radius_mm"]) / (4 * math.pi))
+    s = np.sqrt(1 - atan_fit_albedo(np.array(old.lobes[0]["base_color"])))
+    assert color == pytest.approx((1 - s) * (1 - 0.139 * s) / (1 + 1.17 * s))
+    # 5.2 is measured: its bake fits the 5.2 table and lands on the conversion within the tables' agreement
+    assert np.array(new.lobes[0]["radius_mm"]) == pytest.approx(radius, rel=0.03)
+    assert np.array(new.lobes[0]["base_color"]) == pytest.approx(color, abs=0.01)
     assert bake(params, "skin", blender_version="4.2", max_lobes=1).warnings
     assert any("quarter pixel" in w for w in semantics("4.2").notes)
     with pytest.raises(InputError, match="4.2"):
