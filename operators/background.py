@@ -30,7 +30,10 @@ class Background:
 
     def begin(self, context, future: Future, what: str, material: str, cancel: threading.Event | None = None,
               progress: list | None = None):
+        from ..addon.blender.background import mark_busy
+
         self._future, self._material, self._cancel_event, self._progress = future, material, cancel, progress
+        mark_busy(material, what, progress, cancellable=True)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.modal_handler_add(self)
@@ -40,6 +43,11 @@ class Background:
         return {"RUNNING_MODAL"}
 
     def _end(self, context):
+        from ..addon.blender.background import mark_done
+        from ..addon.blender.props import redraw_panels
+
+        mark_done(self._material)
+        redraw_panels()
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
@@ -65,6 +73,9 @@ class Background:
             return {"PASS_THROUGH"}
         if self._progress is not None:
             context.window_manager.progress_update(int(100 * self._progress[0]))
+            from ..addon.blender.props import redraw_panels
+
+            redraw_panels()  # the panel's progress bar
         if not self._future.done():
             return {"PASS_THROUGH"}
         self._end(context)

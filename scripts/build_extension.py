@@ -70,17 +70,18 @@ def wheel_platform(name: str) -> str | None:
 
 
 #: Not shipped in the extension: development files (mirrors [build] paths_exclude_pattern in the manifest).
-SKIP_TOP = {".git", ".ci", ".venv", ".pytest_cache", "tests", "build", "dist", "scripts", "docs", "wheels",
-            "pyproject.toml", "run.sh", "test.sh", "requirements.txt", ".gitignore"}
+SKIP_TOP = {".git", ".ci", ".venv", ".venv-matrix", ".pytest_cache", ".hypothesis", "tests", "build", "dist",
+            "scripts", "docs", "wheels", "out", "pyproject.toml", "run.sh", "test.sh", "requirements.txt",
+            ".gitignore"}
 
 
 def stage(dest: Path, wheels: list[Path], platforms: list[str]) -> Path:
     if dest.exists():
         shutil.rmtree(dest)
-    for path in sorted(ROOT.rglob("*")):
+    tops = [p for p in ROOT.iterdir() if p.name not in SKIP_TOP and not p.name.endswith(".egg-info")]
+    for path in sorted(x for top in tops for x in ([top] + (sorted(top.rglob("*")) if top.is_dir() else []))):
         rel = path.relative_to(ROOT)
-        if rel.parts[0] in SKIP_TOP or rel.parts[0].endswith(".egg-info") or "__pycache__" in rel.parts \
-                or path.suffix in (".pyc", ".zip", ".blend1"):
+        if "__pycache__" in rel.parts or path.suffix in (".pyc", ".zip", ".blend1"):
             continue
         if path.is_file():
             target = dest / rel

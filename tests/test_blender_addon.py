@@ -403,3 +403,32 @@ def test_map_inputs_are_factor_sockets_documented_non_color(addon):
     for name in ("Melanin Map", "Hemoglobin Map"):
         assert items[name].subtype == "FACTOR" and (items[name].min_value, items[name].max_value) == (0.0, 1.0)
         assert "Non-Color" in items[name].description and "4×" in items[name].description
+
+
+def test_panels_are_subpanels_for_the_engines_that_use_them(addon):
+    """One subpanel per section under each parent (Properties and Shader Editor), the parents shown for Cycles and
+    EEVEE only, "Baked Result" only once there is a bake; the worker's progress is what the parent shows."""
+    from types import SimpleNamespace
+
+    from multilayer_skin.addon.blender import background, panel
+
+    subs = [c for c in panel.CLASSES if getattr(c, "bl_parent_id", "")]
+    assert {c.bl_parent_id for c in subs} == {"MLS_PT_material", "MLS_PT_shader_editor"}
+    assert [c.bl_label for c in subs if c.bl_parent_id == "MLS_PT_material"] == [t for t, _ in panel.SECTIONS]
+    assert all(hasattr(bpy.types, c.__name__) for c in subs)  # registered
+    mat = bpy.data.materials.new("Skin")
+    ctx = SimpleNamespace(scene=bpy.context.scene, material=mat)
+    result = next(c for c in subs if c.bl_label == "Baked Result" and c.bl_parent_id == "MLS_PT_material")
+    for engine, shown in (("CYCLES", True), ("BLENDER_WORKBENCH", False)):
+        bpy.context.scene.render.engine = engine
+        assert panel.MLS_PT_material.poll(ctx) is shown
+    bpy.context.scene.render.engine = "CYCLES"
+    assert not result.poll(ctx)
+    with bpy.context.temp_override(material=mat):
+        bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
+        bpy.ops.multilayer_skin.bake(lookups=False)
+    assert result.poll(ctx)
+    background.mark_busy(mat.name, "live re-bake", [0.4])
+    assert background.BUSY[mat.name]["progress"][0] == 0.4 and not background.BUSY[mat.name]["cancellable"]
+    background.mark_done(mat.name)
+    assert mat.name not in background.BUSY

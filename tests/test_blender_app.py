@@ -81,3 +81,14 @@ def test_extension_in_real_blender(tmp_path):
     assert ["preset_apply", ["FINISHED"]] in result["steps"] and ["bake", ["FINISHED"]] in result["steps"]
     assert result["bake"]["blender_version"] == "4.3" and result["node_groups"] == [f"Multilayer Skin ({result['material']})"]
     assert (ARTIFACTS / "panel.png").stat().st_size > 20_000
+    # the drag: one trailing live re-bake of the last value, shown in the panel while the worker runs, and the
+    # main thread never blocked for long: the heartbeat timer's longest gap, against its idle baseline (Blender
+    # redrawing under Xvfb with software OpenGL takes 70–100 ms here by itself)
+    live = result["live"]
+    assert live["seen_busy"] and live["what"] == "live re-bake", live
+    assert live["baked_melanin"] == pytest.approx(0.040, rel=1e-6) and live["ticks"] > 20, live
+    assert live["max_gap_ms"] < max(1000.0, 5 * live["idle_max_gap_ms"]), live
+    print("main-thread stalls (ms): idle", live["idle_max_gap_ms"], "drag + live re-bake", live["longest_gaps"])
+    if (work / "panel_progress.png").exists():
+        shutil.copy2(work / "panel_progress.png", ARTIFACTS / "panel_progress.png")
+    assert (ARTIFACTS / "panel_progress.png").stat().st_size > 20_000

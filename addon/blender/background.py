@@ -10,6 +10,19 @@ from __future__ import annotations
 from concurrent.futures import Future, ThreadPoolExecutor
 
 _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="multilayer_skin")
+#: What the worker is doing for a material, for the panel: material name → {"what": …, "progress": [fraction]}.
+BUSY: dict[str, dict] = {}
+
+
+def mark_busy(material: str, what: str, progress: list | None = None, cancellable: bool = False) -> None:
+    """Show ``what`` (and ``progress[0]``, 0–1, updated by the worker) in the material's panel until
+    :func:`mark_done`; ``cancellable``: Esc stops it (a modal operator runs it)."""
+    BUSY[material] = {"what": what, "progress": progress if progress is not None else [0.0],
+                      "cancellable": cancellable}
+
+
+def mark_done(material: str) -> None:
+    BUSY.pop(material, None)
 
 
 def run_in_background(fn, *args, **kwargs) -> Future:

@@ -121,8 +121,9 @@ DEBOUNCE_S = 0.4
 _LAST_CHANGE: dict[str, float] = {}
 
 
-def _redraw() -> None:
-    for window in getattr(bpy.context.window_manager, "windows", []):  # show the new values
+def redraw_panels() -> None:
+    """Redraw the Properties and Shader Editor areas (new values, or the progress of work in the worker)."""
+    for window in getattr(bpy.context.window_manager, "windows", []):
         for area in window.screen.areas:
             if area.type in {"PROPERTIES", "NODE_EDITOR"}:
                 area.tag_redraw()
@@ -163,7 +164,12 @@ def _schedule_rebake(name: str) -> None:
             settings.last_error = str(exc)
             _PENDING.discard(name)
             return None
-        future = submit(inputs)
+        from .background import mark_busy
+
+        progress = [0.0]
+        future = submit(inputs, lambda f: progress.__setitem__(0, f))
+        mark_busy(name, "live re-bake", progress)
+        redraw_panels()
         bpy.app.timers.register(lambda: _finish_rebake(name, inputs, future), first_interval=POLL_S)
         return None
 
@@ -174,8 +180,12 @@ def _finish_rebake(name: str, inputs, future):
     """Poll a live re-bake; write it on the main thread in its own undo step when it is done."""
     from .material_bake import parameter_hash, write_bake
 
+    from .background import mark_done
+
     if not future.done():
+        redraw_panels()  # the panel's progress bar
         return POLL_S
+    mark_done(name)
     _PENDING.discard(name)
     mat = bpy.data.materials.get(name)
     if mat is None:
@@ -192,7 +202,7 @@ def _finish_rebake(name: str, inputs, future):
             pass
     if settings.live_update and settings.bake_hash != parameter_hash(settings):
         _schedule_rebake(name)  # changed while it baked: bake the newest values too
-    _redraw()
+    redraw_panels()
     return None
 
 
