@@ -362,6 +362,9 @@ def _add_render(sub) -> None:
     p.add_argument("--scene", metavar="FILE.blend", help="render your own scene instead of the default")
     p.add_argument("--object", metavar="NAME", help="with --scene: the skin object")
     p.add_argument("--working-space", default="Linear Rec.709")
+    p.add_argument("--roughness", type=float, default=0.4, help="surface specular roughness of every model (0.4)")
+    p.add_argument("--bake-model", default=None, metavar="MODEL",
+                   help="profile model of the product's bake (default transport)")
     p.add_argument("--json", action="store_true", help="print the metrics")
     p.set_defaults(func=_cmd_render)
 
@@ -376,7 +379,8 @@ def _cmd_render(args) -> int:
         raise InputError("render needs skin parameters or a skin preset", where="--preset")
     # run() validates the rest and creates --out only when every input is valid
     metrics = run(params, preset.name if preset else None, args.out, models, args.resolution, args.samples,
-                  args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space))
+                  args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space),
+                  roughness=args.roughness, bake_model=args.bake_model)
 
     def table() -> str:
         out = [f"wrote {args.out}/ (contact_sheet.png, metrics.json, report.md) in {metrics['total_s']} s"]

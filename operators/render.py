@@ -28,11 +28,13 @@ def job_command(settings, out_dir: str, resolution=None, samples=None, working_s
     args = ["render", "--out", out_dir]
     if settings.preset:
         args += ["--preset", settings.preset]
-    for key, flag in (("melanin", "--melanin"), ("melanin_blend", "--melanin-blend"), ("hemoglobin", "--hemoglobin"),
-                      ("oxygenation", "--oxygenation"), ("epidermis_mm", "--epidermis-mm"), ("eta", "--eta"),
-                      ("anisotropy", "--anisotropy")):
-        args += [flag, repr(float(getattr(settings, key)))]
+    from ..addon.cli import SKIN_FLAGS
+
+    for key, flag in SKIN_FLAGS.items():  # every skin parameter the CLI knows
+        if key != "dermis_mm":
+            args += [flag, repr(float(getattr(settings, key)))]
     args += ["--dermis-mm", "inf" if settings.dermis_semi_infinite else repr(float(settings.dermis_mm))]
+    args += ["--roughness", repr(float(settings.roughness)), "--bake-model", settings.model]
     if working_space:
         args += ["--working-space", working_space]
     if resolution:

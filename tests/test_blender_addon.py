@@ -153,6 +153,9 @@ def test_render_comparison_job_command(addon, tmp_path):
         bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
         mat.multilayer_skin.dermis_semi_infinite = False
         mat.multilayer_skin.dermis_mm = 1.5
+        mat.multilayer_skin.carotene_epidermis = 2.0
+        mat.multilayer_skin.roughness = 0.3
+        mat.multilayer_skin.model = "multipole"
     cmd = job_command(mat.multilayer_skin, str(tmp_path / "frames"), resolution=(24, 16), samples=1,
                       working_space="ACEScg")
     assert cmd[:3] == [sys.executable, "-m", "multilayer_skin"] and "--preset" in cmd
@@ -162,7 +165,9 @@ def test_render_comparison_job_command(addon, tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "frames" / "multipole.png").is_file() and "[1/" in res.stderr
     metrics = json.loads((tmp_path / "frames" / "metrics.json").read_text())
-    assert metrics["skin"]["dermis_mm"] == 1.5  # every skin parameter of the material reaches the job
+    # every skin parameter of the material reaches the job, and its surface and bake model
+    assert metrics["skin"]["dermis_mm"] == 1.5 and metrics["skin"]["carotene_epidermis"] == 2.0
+    assert metrics["roughness"] == pytest.approx(0.3) and metrics["bake_model"] == "multipole"
 
 
 def test_render_comparison_sees_user_presets_and_refuses_stack_presets(addon, tmp_path, monkeypatch):

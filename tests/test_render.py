@@ -51,11 +51,14 @@ def test_errors_before_rendering(tmp_path):
     blocker.write_text("x")
     for args, needle in ((["--out", str(blocker / "sub")], "not writable"), (["--preset", "nope"], "unknown preset"),
                          (["--models", "brdf,fancy"], "unknown model"),
+                         (["--roughness", "1.5", "--out", str(tmp_path / "r")], "--roughness"),
+                         (["--bake-model", "fancy", "--out", str(tmp_path / "b")], "--bake-model"),
                          (["--scene", str(tmp_path / "none.blend"), "--object", "Head"], "no such file")):
         res = cli("render", *args, "--resolution", "16", "16", "--samples", "1")
         assert res.returncode == 2, (args, res.stderr[-500:])
         assert needle in res.stderr and "Traceback" not in res.stderr
         assert "rendered" not in res.stderr
+    assert not (tmp_path / "r").exists() and not (tmp_path / "b").exists()  # refused before --out was made
 
 
 def test_unknown_object_in_scene(tmp_path):

@@ -220,8 +220,10 @@ def profile_plot(path: Path, targets: dict, title: str) -> None:
 
 def run(params, preset_name: str | None, out_dir, models, resolution=None, samples=None, seed: int = 0,
         quality: str = "draft", scene_file: str | None = None, object_name: str | None = None,
-        working_space: str = "Linear Rec.709", quiet: bool = False) -> dict:
-    """Render ``models`` for skin ``params`` into ``out_dir``; returns the metrics dictionary."""
+        working_space: str = "Linear Rec.709", quiet: bool = False, roughness: float = 0.4,
+        bake_model: str | None = None) -> dict:
+    """Render ``models`` for skin ``params`` into ``out_dir``; returns the metrics dictionary. ``roughness``: the
+    surface of every model; ``bake_model``: the profile model of the product's bake (default the best)."""
     if quality not in QUALITY:
         raise InputError(f"unknown quality {quality!r}; choose draft or final", where="--quality")
     q = QUALITY[quality]
@@ -232,6 +234,15 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= 1_000_000:
         raise InputError(f"samples must be an integer in 1–1000000, got {samples!r}", where="--samples")
     check_seed(seed)
+    if isinstance(roughness, bool) or not (isinstance(roughness, (int, float)) and 0.0 <= roughness <= 1.0):
+        raise InputError(f"must be in 0–1, got {roughness!r}", where="--roughness")
+    if bake_model is not None:
+        from ..physics.models import get_model
+
+        try:  # an unknown name is refused here, before --out exists
+            get_model(bake_model)
+        except InputError as exc:
+            raise InputError(str(exc), where="--bake-model") from None
     if scene_file is not None:
         if not Path(scene_file).is_file():
             raise InputError("no such file", where=f"--scene {scene_file}")
@@ -265,12 +276,12 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     lam = settings.wavelengths()
     # index-matched surface for every model, like the path-traced reference (render_scene.layered_reference)
     spectral = skin_stack(params, lam, outside_eta=params.eta)
-    r_lam = total_reflectance(spectral, BEST_MODEL)
+    bake_model = bake_model or BEST_MODEL
+    r_lam = total_reflectance(spectral, bake_model)
     rgb_total = weights_for(lam, settings) @ r_lam
-    roughness = 0.4
     bakes, targets = {}, {}
     if "multipole" in models:
-        res = bake(spectral, "stack", max_lobes=1, settings=settings)
+        res = bake(spectral, "stack", max_lobes=1, settings=settings, model=bake_model)
         bakes["multipole"], targets["multipole"] = res.to_json(), res.target
     if "dipole" in models:
         eq = homogeneous_equivalent(spectral)
@@ -281,7 +292,8 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     bands = band_coefficients(params, lam, rgb_total, r_lam)
     metrics = {"preset": preset_name, "skin": params.to_dict(), "resolution": list(resolution), "samples": samples,
                "seed": seed, "quality": quality, "working_space": working_space, "view_transform_png": "AgX",
-               "models": {}, "bands": bands, "reference_anisotropy": g_ref, "bakes": bakes}
+               "models": {}, "bands": bands, "reference_anisotropy": g_ref, "bakes": bakes,
+               "roughness": float(roughness), "bake_model": bake_model}
     paths = {}
     for model in models:
         t0 = time.time()
