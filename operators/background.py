@@ -73,9 +73,11 @@ class Background:
             return {"PASS_THROUGH"}
         if self._progress is not None:
             context.window_manager.progress_update(int(100 * self._progress[0]))
+            from ..addon.blender.background import progress_moved
             from ..addon.blender.props import redraw_panels
 
-            redraw_panels()  # the panel's progress bar
+            if progress_moved(self._material):
+                redraw_panels()  # the panel's progress bar
         if not self._future.done():
             return {"PASS_THROUGH"}
         self._end(context)

@@ -433,7 +433,12 @@ def test_panels_are_subpanels_for_the_engines_that_use_them(addon):
         bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_iii")
         bpy.ops.multilayer_skin.bake(lookups=False)
     assert result.poll(ctx)
-    background.mark_busy(mat.name, "live re-bake", [0.4])
+    progress = [0.4]
+    background.mark_busy(mat.name, "live re-bake", progress)
     assert background.BUSY[mat.name]["progress"][0] == 0.4 and not background.BUSY[mat.name]["cancellable"]
+    assert background.progress_moved(mat.name) and not background.progress_moved(mat.name)  # redraw once
+    progress[0] = 0.7
+    assert background.progress_moved(mat.name)
     background.mark_done(mat.name)
+    assert not background.progress_moved(mat.name)
     assert mat.name not in background.BUSY

@@ -137,6 +137,27 @@ def test_cli_plan_and_bake_footprint_contracts(tmp_path):
         assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
 
 
+def test_blender_command_plans_the_open_file(tmp_path, capsys):
+    """``blender -b FILE.blend -c multilayer_skin plan --json``: Blender opens the file, then runs the add-on's
+    command handler with the arguments after the command name; the same handler here, with the file open."""
+    bpy = pytest.importorskip("bpy")
+    import multilayer_skin
+
+    _scene(tmp_path / "shot.blend")
+    multilayer_skin.register()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "shot.blend"))
+        capsys.readouterr()
+        assert multilayer_skin._cli_handler(["plan", "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["file"] == str(tmp_path / "shot.blend") and out["camera"] == "Cam"
+        row = out["materials"][0]
+        assert row["footprint_mm_per_px"][0] == pytest.approx(3.6, rel=1e-6) and row["predicted_delta_e"] <= 1.0
+        assert multilayer_skin._cli_handler(["plan", "--camera", "Nope"]) == 2
+    finally:
+        multilayer_skin.unregister()
+
+
 def test_plan_shot_operator_writes_the_readout_and_applies(tmp_path):
     bpy = pytest.importorskip("bpy")
     import multilayer_skin

@@ -25,6 +25,19 @@ def mark_done(material: str) -> None:
     BUSY.pop(material, None)
 
 
+def progress_moved(material: str) -> bool:
+    """True once each time the material's progress has changed since the last call (redraw only then: a redraw
+    costs the main thread tens of ms with software OpenGL, and a live re-bake has no steps to show)."""
+    busy = BUSY.get(material)
+    if busy is None:
+        return False
+    now = float(busy["progress"][0])
+    if busy.get("shown") == now:
+        return False
+    busy["shown"] = now
+    return True
+
+
 def run_in_background(fn, *args, **kwargs) -> Future:
     """``fn(*args, **kwargs)`` in the worker thread."""
     return _POOL.submit(fn, *args, **kwargs)

@@ -180,10 +180,11 @@ def _finish_rebake(name: str, inputs, future):
     """Poll a live re-bake; write it on the main thread in its own undo step when it is done."""
     from .material_bake import parameter_hash, write_bake
 
-    from .background import mark_done
+    from .background import mark_done, progress_moved
 
     if not future.done():
-        redraw_panels()  # the panel's progress bar
+        if progress_moved(name):
+            redraw_panels()  # the panel's progress bar
         return POLL_S
     mark_done(name)
     _PENDING.discard(name)

@@ -1,0 +1,1 @@
+"""Tests that run in whichever Blender this Python has as ``bpy`` (the version matrix)."""
