@@ -59,7 +59,7 @@ def main() -> int:
         "entry_roughness_alpha": ROUGHNESS,
         "samples": args.samples,
         "angles_deg": ANGLES_DEG,
-        "applies_to": "Blender 4.2-5.1 RANDOM_WALK / RANDOM_WALK_SKIN, 5.2+ RANDOM_WALK_LEGACY (same formulas)",
+        "used_by": "shot plans: the view-angle error of BRDF only (studies/shot_budget.view_angle_delta_e)",
         "methods": methods,
     }
     Path(args.out).write_text(json.dumps(out, indent=1))
