@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .errors import InputError
+from .skin.parameters import SKIN_FLAGS
 
 
 def parse_floats(text: str, field: str) -> list[float]:
@@ -56,22 +57,6 @@ def _emit(payload, as_json: bool, text: Callable[[], str]) -> None:
 
 
 # --------------------------------------------------------------------------- shared options
-SKIN_FLAGS = {
-    "melanin": "--melanin",
-    "melanin_blend": "--melanin-blend",
-    "hemoglobin": "--hemoglobin",
-    "oxygenation": "--oxygenation",
-    "epidermis_mm": "--epidermis-mm",
-    "dermis_mm": "--dermis-mm",
-    "eta": "--eta",
-    "anisotropy": "--anisotropy",
-    "dermis_scattering_scale": "--dermis-scattering-scale",
-    "carotene_epidermis": "--carotene-epidermis",
-    "carotene_blood": "--carotene-blood",
-    "bilirubin_blood": "--bilirubin-blood",
-    "dermis_scattering_500": "--dermis-scattering-500",
-    "dermis_scattering_power": "--dermis-scattering-power",
-}
 
 
 def add_skin_options(p: argparse.ArgumentParser, *, preset: bool = True) -> None:

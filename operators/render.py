@@ -28,7 +28,7 @@ def job_command(settings, out_dir: str, resolution=None, samples=None, working_s
     args = ["render", "--out", out_dir]
     if settings.preset:
         args += ["--preset", settings.preset]
-    from ..addon.cli import SKIN_FLAGS
+    from ..addon.skin.parameters import SKIN_FLAGS
 
     for key, flag in SKIN_FLAGS.items():  # every skin parameter the CLI knows
         if key != "dermis_mm":

@@ -41,6 +41,24 @@ PARAMETER_RANGES: dict[str, tuple[float, float, str, str]] = {
     "dermis_scattering_power": (0.0, 4.0, "", "b of the dermis law a(λ/500)^−b (Jacques 2013 skin 1.421)"),
 }
 
+#: The command-line flag of each skin parameter (CLI, Render Comparison's job command).
+SKIN_FLAGS = {
+    "melanin": "--melanin",
+    "melanin_blend": "--melanin-blend",
+    "hemoglobin": "--hemoglobin",
+    "oxygenation": "--oxygenation",
+    "epidermis_mm": "--epidermis-mm",
+    "dermis_mm": "--dermis-mm",
+    "eta": "--eta",
+    "anisotropy": "--anisotropy",
+    "dermis_scattering_scale": "--dermis-scattering-scale",
+    "carotene_epidermis": "--carotene-epidermis",
+    "carotene_blood": "--carotene-blood",
+    "bilirubin_blood": "--bilirubin-blood",
+    "dermis_scattering_500": "--dermis-scattering-500",
+    "dermis_scattering_power": "--dermis-scattering-power",
+}
+
 
 @dataclass(frozen=True)
 class SkinParameters:
