@@ -1,7 +1,7 @@
 """Build the Blender extension zips (one per platform) with the wheels Blender lacks.
 
-Blender ships numpy but not scipy, colour-science (+ typing_extensions) or iadpython. This script downloads
-unmodified PyPI wheels for every target platform and for Python 3.11 (Blender 4.2–5.0) and 3.13 (5.1+),
+Blender ships numpy but not scipy, colour-science (+ typing_extensions), iadpython or threadpoolctl. This script
+downloads unmodified PyPI wheels for every target platform and for Python 3.11 (Blender 4.2–5.0) and 3.13 (5.1+),
 writes a staging copy of the tree whose manifest lists them, validates it and runs Blender's own
 extension builder (``blender_ext.py`` from the pip bpy wheel) with ``--split-platforms``.
 
@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PURE = ["colour-science==0.4.6", "typing_extensions==4.16.0", "iadpython==0.5.3"]
+PURE = ["colour-science==0.4.6", "typing_extensions==4.16.0", "iadpython==0.5.3", "threadpoolctl==3.8.0"]
 BINARY = ["scipy==1.17.1"]
 PYTHONS = ["3.11", "3.13"]
 PLATFORM_TAGS = {

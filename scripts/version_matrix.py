@@ -26,12 +26,12 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PY311 = ["numpy==1.26.4", "scipy==1.17.1", "colour-science==0.4.6", "iadpython==0.5.3", "openimageio==3.0.21.0",
-         "pytest==9.2.0"]
+PY311 = ["numpy==1.26.4", "scipy==1.17.1", "colour-science==0.4.6", "iadpython==0.5.3", "threadpoolctl==3.8.0",
+         "openimageio==3.0.21.0", "pytest==9.2.0"]
 #: Python 3.13 wheels for the Debian root, without resolving (pip cannot run there): the add-on's dependencies,
 #: bpy's own (requests, zstandard, cattrs and theirs) and pytest's.
 PY313 = ["bpy==5.2.4", "numpy==2.3.5", "scipy==1.17.1", "colour-science==0.4.6", "typing_extensions==4.16.0",
-         "iadpython==0.5.3", "openimageio==3.0.21.0", "zstandard==0.26.0", "requests==2.34.2", "cattrs==26.2.1",
+         "threadpoolctl==3.8.0", "iadpython==0.5.3", "openimageio==3.0.21.0", "zstandard==0.26.0", "requests==2.34.2", "cattrs==26.2.1",
          "attrs==26.1.0", "certifi==2026.10.19.post1", "charset-normalizer==3.5.3", "idna==3.22", "urllib3==2.8.1",
          "pytest==9.2.0", "pluggy==1.7.0", "iniconfig==2.3.1", "packaging==26.4", "pygments==2.21.0"]
 MATRIX = {

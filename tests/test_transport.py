@@ -196,3 +196,29 @@ def test_real_basis_is_unitary_and_makes_operators_real():
     q = tr.quadrature(3, 5)
     a = 2.0 + 1j * 3.0 * q.sx / q.mu  # the extinction of one frequency: mirror pairs are conjugate
     assert np.abs((V.conj().T @ np.diag(np.exp(-a)) @ V).imag).max() < 1e-14
+
+
+def test_solvers_run_with_one_blas_thread():
+    """The solvers' small matrices run on one BLAS thread (a multi-threaded BLAS spinning against other busy
+    cores made a skin profile 15× slower), and the caller's own setting is back afterwards."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from multilayer_skin.addon.physics import adding_doubling, beam_diffusion, transport
+    from multilayer_skin.addon.physics.blas import one_blas_thread
+
+    ctl = threadpoolctl.ThreadpoolController()
+    if not ctl.select(user_api="blas").lib_controllers:
+        pytest.skip("no BLAS library loaded")
+    seen = []
+
+    @one_blas_thread
+    def probe():
+        seen.append([lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(user_api="blas")
+                     .lib_controllers])
+
+    with ctl.limit(limits=2, user_api="blas"):
+        before = [lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(user_api="blas").lib_controllers]
+        probe()
+        after = [lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(user_api="blas").lib_controllers]
+    assert seen == [[1] * len(before)] and after == before
+    for fn in (transport.transport_spectra, beam_diffusion.layered_spectra_beam, adding_doubling.stack_totals):
+        assert getattr(fn, "__wrapped__", None) is not None, fn  # decorated

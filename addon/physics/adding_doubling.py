@@ -30,6 +30,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputError
+from .blas import one_blas_thread
 from .layers import Stack
 
 #: Quadrature points (16–24 is the stable range for n = 1, physics.md §7.3).
@@ -87,6 +88,7 @@ def _totals(layers: tuple[tuple[float, float, float, float], ...], n: float, n_a
     return (ur1 - r_sp) / (1.0 - r_sp), ut1 / (1.0 - r_sp)
 
 
+@one_blas_thread
 def stack_totals(stack: Stack, quad_points: int = QUAD_POINTS) -> tuple[np.ndarray, np.ndarray]:
     """(R_total, T_total) per channel for collimated normal incidence, per unit flux entering the top.
 

@@ -55,6 +55,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised
 
 _SMALL = 1e-9
@@ -241,6 +242,7 @@ def _source_segments(stack, k_col: np.ndarray) -> tuple[list[list[tuple]], np.nd
     return segs, left
 
 
+@one_blas_thread
 def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Beam diffusion through the whole stack at once: R̂(k), T̂(k) (C, N) and collimated T (C,).
 

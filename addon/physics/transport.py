@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import InputError
 from .beam_diffusion import single_scattering, single_scattering_total
+from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
@@ -494,6 +495,7 @@ def max_anisotropy(stack: Stack) -> float:
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
 
 
+@one_blas_thread
 def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(R̂_ms, T̂) on ``k`` (C, K), T_collimated and R_collimated (C,); k[0] must be 0.
