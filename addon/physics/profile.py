@@ -195,7 +195,7 @@ def single_scattering_extent(m, stack: Stack, tolerance: float) -> tuple[float, 
         return math.inf, 0.0
     r = np.concatenate([[0.0], np.geomspace(1e-6 / sigma_t.max(), 60.0 / sigma_t.min(), 481)])
     ss = m.single_scattering(stack, np.maximum(r, r[1]), tolerance)
-    ss[:, 0] = 0.0  # R_ss ∝ 1/r: the disk inside r[1] holds ∝ r[1], nothing
+    ss[:, 0] = 0.0  # R_ss ∝ 1/r near 0, so the disk inside r[1] holds energy ∝ r[1]: negligible, counted as 0
     energy = np.concatenate([np.zeros((ss.shape[0], 1)),
                              np.cumsum(0.5 * np.diff(r) * (ss[:, 1:] * r[1:] + ss[:, :-1] * r[:-1]), axis=-1)],
                             axis=-1) * 2.0 * np.pi
