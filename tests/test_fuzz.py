@@ -23,7 +23,9 @@ from multilayer_skin.addon.studies.robustness import RANGES, run_case, violation
 #: time bound per case (s): the fast models answer in milliseconds, the slowest transport case seen took 6 s
 SECONDS = {"multipole": 10, "dipole": 10, "multipole-ad": 10, "pbd": 20, "pbd-ad": 20, "transport": 60}
 EXAMPLES = {"multipole": 60, "dipole": 40, "multipole-ad": 40, "pbd": 25, "pbd-ad": 25, "transport": 10}
-FUZZ = settings(deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+#: Derandomized: every CI run tries the same examples (a gate must not depend on luck); scripts/fuzz.py explores.
+FUZZ = settings(deadline=None, print_blob=True, derandomize=True,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 
 def log_uniform(lo: float, hi: float):
@@ -89,6 +91,9 @@ REGRESSIONS = [
       (254.10307465611336, 0.002182064907542563, 0.41114998229492133, 0.24216079416262032, 1.4463131958143998),
       (483.70412974157506, 0.0017045325246850206, 0.47829682081706587, math.inf, 1.4463131958143998)),
      1.4224850229377988, 1.0893241194828354),
+    # transport: a clear forward-scattering layer between films rings; 128 radii missed the total by 3 % of ∫|R|
+    (((1.0, 1.0, 0.0, 0.001, 1.0), (0.1, 0.1, 0.9375, 10.0 ** 0.8125, 1.0), (1.0, 1.0, 0.0, math.inf, 1.0)),
+     1.0, 1.0),
     # transport: ray effects in a clear layer ring ±2× R_total; the balance holds relative to ∫|R|
     (((8.825882228053009e-05, 0.0013740473865581115, 0.32381995280963166, 0.7356875911805992, 1.9246130171629798),
       (0.5393500203862458, 4.586156738779745, 0.5815486132538751, 0.05075191968944555, 1.9246130171629798),

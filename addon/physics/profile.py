@@ -24,8 +24,10 @@ from .models import DEFAULT_TOLERANCE, get_model
 from .multipole import thin_layer_weights
 from .stacking import COMBINE_MODES, StackSpectra
 
-#: Number of radii of the default radial grid (r = 0 plus a geometric series).
+#: Number of radii of the default radial grid (r = 0 plus a geometric series); doubled (up to 8×) while the sampled
+#: profile's trapezoid misses its total by more than SAMPLED of ∫|R| 2πr dr.
 DEFAULT_RADII = 128
+SAMPLED = 0.005
 #: The default radii end at most this many of the stack's longest length scale (diffusion length or thickness)
 #: from the entry point: a profile decaying as e^{−r/ℓ} holds e^{−1000} of its energy beyond it, and the k-grid's
 #: wrap-around floor lies further out.
@@ -208,11 +210,11 @@ def single_scattering_extent(m, stack: Stack, tolerance: float) -> tuple[float, 
     return float(min(begin)), float(max(end))
 
 
-def default_radii(r_end: float, z_min: float, r_start: float | None = None) -> np.ndarray:
-    """r = 0 plus :data:`DEFAULT_RADII` − 1 radii in a geometric series from ``r_start`` (default z_min/20) to
-    ``r_end`` (mm)."""
+def default_radii(r_end: float, z_min: float, r_start: float | None = None, n: int = 0) -> np.ndarray:
+    """r = 0 plus ``n`` − 1 (default :data:`DEFAULT_RADII` − 1) radii in a geometric series from ``r_start``
+    (default z_min/20) to ``r_end`` (mm)."""
     r_start = min(z_min / 20.0 if r_start is None else r_start, r_end / 100.0)
-    return np.concatenate([[0.0], np.geomspace(r_start, r_end, DEFAULT_RADII - 1)])
+    return np.concatenate([[0.0], np.geomspace(r_start, r_end, (n or DEFAULT_RADII) - 1)])
 
 
 def near_field_start(ss_at_eps: np.ndarray, R_total: np.ndarray, eps: float, tolerance: float) -> float:
@@ -370,22 +372,33 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         judged_R = (R_grid, cumulative_energy(R_grid, grid, R0, signed=True), R_total - R_coll)
     functions = [judged_R, (T_grid, cumulative_energy(T_grid, grid, T0, signed=True), T_total - T_coll)]
     r_begin, r_end, mismatch = radial_extent(functions, grid, tolerance, z_min, RADIAL_REACH * l_max)
+    def at(r):
+        """R(r), T(r) (signed) at radii r."""
+        R = m.direct_profile(stack, r)
+        if R is not None:
+            return R, np.zeros_like(R)
+        if beam:  # the diffuse part from the transform, the single scattering exactly at every radius
+            return (resample(R_ms_grid * f[:, None], R0_ms * f, grid, r, clamp=False)
+                    + m.single_scattering(stack, np.where(r > 0, r, eps), tolerance) * f[:, None],
+                    resample(T_grid, T0, grid, r))
+        return resample(R_grid, R0, grid, r, clamp=False), resample(T_grid, T0, grid, r)
+
     if r_req is None:
         r_start = near_field_start(at_eps(ss) * f, R_total, eps, tolerance) if beam else z_min / 20.0
         if beam:  # a film's single scattering can lie inside the k-grid's first radius: find its extent in r
             ss_begin, ss_end = single_scattering_extent(m, stack, tolerance)
             r_begin, r_end = min(r_begin, ss_begin), max(r_end, ss_end)
-        r_req = default_radii(r_end, z_min, min(r_start, r_begin))
-    R = m.direct_profile(stack, r_req)
-    if R is not None:
-        T = np.zeros_like(R)
-    elif beam:  # the diffuse part from the transform, the single scattering exactly at every radius
-        R = resample(R_ms_grid * f[:, None], R0_ms * f, grid, r_req, clamp=False) \
-            + m.single_scattering(stack, np.where(r_req > 0, r_req, eps), tolerance) * f[:, None]
-        T = resample(T_grid, T0, grid, r_req)
+        r_start = min(r_start, r_begin)
+        # More radii where 128 do not integrate to the total: a ringing profile (transport's ray effects in clear
+        # layers) is under-sampled by a geometric series; each doubling is checked again, up to 8×.
+        for n in (DEFAULT_RADII * 2**i for i in range(4)):
+            r_req = default_radii(r_end, z_min, r_start, n)
+            R, T = at(r_req)
+            scale = R_total - R_coll + disk_energy(np.maximum(-R, 0.0), r_req)
+            if np.all(np.abs(disk_energy(R, r_req) - (R_total - R_coll)) <= SAMPLED * np.abs(scale) + 1e-12):
+                break
     else:
-        R = resample(R_grid, R0, grid, r_req, clamp=False)
-        T = resample(T_grid, T0, grid, r_req)
+        R, T = at(r_req)
     R_clamped = disk_energy(np.maximum(-R, 0.0), r_req)  # what reporting negative values as 0 adds
     R = np.maximum(R, 0.0)
     warnings = notes
