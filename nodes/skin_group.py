@@ -193,6 +193,15 @@ def build_group(bake: dict, lookups: dict | None = None, roughness: float = 0.4,
     return ng
 
 
+def ensure_node_tree(material) -> None:
+    """Give ``material`` its shader nodes: Blender 4.x materials can be node-less (a new one until ``use_nodes`` is
+    set, or one a user switched off); 5.x always has nodes and deprecates the property."""
+    import bpy
+
+    if material.node_tree is None or (bpy.app.version < (5, 0, 0) and not material.use_nodes):
+        material.use_nodes = True  # (read only before 5.0, where the property is not deprecated)
+
+
 def apply_to_material(material, bake: dict, lookups: dict | None = None, roughness: float = 0.4,
                       mm_per_unit: float | None = None, notes: list[str] | None = None):
     """Create or update the group and its node in ``material``; returns the group node.
@@ -201,8 +210,7 @@ def apply_to_material(material, bake: dict, lookups: dict | None = None, roughne
     the tree, unlinked, and ``notes`` says so. A re-bake leaves the wiring as the user has it (it only updates
     the group's values). A new group is named after the material (:func:`group_name`).
     """
-    if material.node_tree is None:  # Blender 4.x: a new material has no nodes until use_nodes is set
-        material.use_nodes = True
+    ensure_node_tree(material)
     existing = find_group(material)
     ng = build_group(bake, lookups, roughness, existing)
     if existing is None:

@@ -5,8 +5,6 @@ test); the main suite runs the same file in pip bpy 5.0. ``scripts/version_matri
 (first run: ~1 GB of wheels). Also: the response tables measured in 4.2 and 5.2 agree with what the bake uses.
 """
 
-import json
-import subprocess
 import sys
 from pathlib import Path
 

@@ -55,10 +55,10 @@ def reset_scene(samples: int = 4096, seed: int = 0):
 def new_material(name: str):
     """``bpy.data.materials.new`` with its node tree in every version (4.x makes a node-less material until
     ``use_nodes`` is set; 5.x always has nodes and deprecates the property)."""
-    bpy = _bpy()
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:
-        mat.use_nodes = True
+    from ...nodes.skin_group import ensure_node_tree
+
+    mat = _bpy().data.materials.new(name)
+    ensure_node_tree(mat)
     return mat
 
 

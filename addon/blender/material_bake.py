@@ -129,13 +129,12 @@ def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
 def write_bake(material, inp: BakeInputs, out: BakeOutput) -> dict:
     """Write a computed bake into the material's node group (main thread). If writing fails the previous
     group is restored, so a failed bake leaves the material as it was."""
-    from ...nodes.skin_group import apply_to_material, find_group, group_name, other_users
+    from ...nodes.skin_group import apply_to_material, ensure_node_tree, find_group, group_name, other_users
     from ..bake.lookup import DEFAULT_SPAN
 
     s = material.multilayer_skin
     res, lk_json = out.result, out.lookups
-    if bpy.app.version < (5, 0, 0) and (material.node_tree is None or not material.use_nodes):
-        material.use_nodes = True  # Blender 4.x materials can be node-less (5.x always has nodes)
+    ensure_node_tree(material)
     nt = material.node_tree
     # The new group is built in a private copy: the old one (perhaps shared with other materials, e.g. after
     # Shift+D) is never edited, so a failure or another material's bake cannot touch it.

@@ -69,10 +69,9 @@ def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarra
     return np.maximum(out, 0.0) if clamp else out
 
 
-def cumulative_energy(f_grid: np.ndarray, grid: LogGrid, f0: np.ndarray, signed: bool = False) -> np.ndarray:
-    """E(r) = ∫₀^r f 2πr′ dr′ on ``grid.r`` (C, N), trapezoid in ln r plus the inner disk; negative values of f count
-    as 0 unless ``signed``."""
-    integrand = (f_grid if signed else np.maximum(f_grid, 0.0)) * 2.0 * np.pi * grid.r**2
+def cumulative_energy(f_grid: np.ndarray, grid: LogGrid, f0: np.ndarray) -> np.ndarray:
+    """E(r) = ∫₀^r f 2πr′ dr′ on ``grid.r`` (C, N), trapezoid in ln r plus the inner disk (negative f counts)."""
+    integrand = f_grid * 2.0 * np.pi * grid.r**2
     inner = (np.pi * grid.r[0] ** 2 * 0.5 * (f0 + f_grid[:, 0]))[:, None]
     steps = 0.5 * (integrand[:, 1:] + integrand[:, :-1]) * grid.dln
     return inner + np.concatenate([np.zeros((f_grid.shape[0], 1)), np.cumsum(steps, axis=-1)], axis=-1)

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import trapezoid
+from scipy.integrate import cumulative_trapezoid, trapezoid
 
 from ..errors import InputError
 from .beam_stack import energy_guard, smoothing_width
@@ -198,9 +198,7 @@ def single_scattering_extent(m, stack: Stack, tolerance: float) -> tuple[float, 
     r = np.concatenate([[0.0], np.geomspace(1e-6 / sigma_t.max(), 60.0 / sigma_t.min(), 481)])
     ss = m.single_scattering(stack, np.maximum(r, r[1]), tolerance)
     ss[:, 0] = 0.0  # R_ss ∝ 1/r near 0, so the disk inside r[1] holds energy ∝ r[1]: negligible, counted as 0
-    energy = np.concatenate([np.zeros((ss.shape[0], 1)),
-                             np.cumsum(0.5 * np.diff(r) * (ss[:, 1:] * r[1:] + ss[:, :-1] * r[:-1]), axis=-1)],
-                            axis=-1) * 2.0 * np.pi
+    energy = cumulative_trapezoid(ss * 2.0 * np.pi * r, r, axis=-1, initial=0.0)
     total = energy[:, -1:]
     live = total[:, 0] > 0
     if not live.any():
@@ -367,10 +365,10 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         z_min = min(z_min, 20.0 * eps)
     if beam:  # the transform carries the multiply-scattered part; single scattering has its own extent (below)
         R_ms = R_ms_grid * f[:, None]
-        judged_R = (R_ms, cumulative_energy(R_ms, grid, R0_ms * f, signed=True), R_total - R_coll - ss_total * f)
+        judged_R = (R_ms, cumulative_energy(R_ms, grid, R0_ms * f), R_total - R_coll - ss_total * f)
     else:
-        judged_R = (R_grid, cumulative_energy(R_grid, grid, R0, signed=True), R_total - R_coll)
-    functions = [judged_R, (T_grid, cumulative_energy(T_grid, grid, T0, signed=True), T_total - T_coll)]
+        judged_R = (R_grid, cumulative_energy(R_grid, grid, R0), R_total - R_coll)
+    functions = [judged_R, (T_grid, cumulative_energy(T_grid, grid, T0), T_total - T_coll)]
     r_begin, r_end, mismatch = radial_extent(functions, grid, tolerance, z_min, RADIAL_REACH * l_max)
     def at(r):
         """R(r), T(r) (signed) at radii r."""
