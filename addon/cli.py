@@ -282,6 +282,8 @@ def _add_bake(sub) -> None:
     p.add_argument("--footprint-mm", type=float, metavar="X", help="mm of skin per pixel of the shot: bake the "
                                                                      "cheapest setting within --budget-de there")
     p.add_argument("--budget-de", type=float, default=1.0, help="ΔE2000 budget of --footprint-mm (1.0)")
+    p.add_argument("--roughness", type=float, default=None, help="the skin surface's specular roughness, which sets "
+                                                                  "the light entering (the preset's, else 0.4)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_bake)
 
@@ -305,8 +307,12 @@ def _cmd_bake(args) -> int:
         model = plan["model"] if plan["model"] != "brdf" else "multipole"  # a bake writes lobes either way
         settings = ColourSettings(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
     extra = {"profile_tolerance": plan["tolerance"]} if plan is not None and plan["tolerance"] else {}
+    roughness = args.roughness
+    if roughness is None:
+        roughness = float(preset.surface.get("roughness", 0.4)) if preset is not None else 0.4
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
-               tolerance=args.tolerance, model=model, settings=settings, footprint_mm=args.footprint_mm, **extra)
+               tolerance=args.tolerance, model=model, settings=settings, footprint_mm=args.footprint_mm,
+               roughness=roughness, **extra)
     payload = res.to_json()
     if preset is not None:
         payload["preset"] = preset.name
@@ -325,8 +331,8 @@ def _cmd_bake(args) -> int:
                        + " ".join(f"{x:.4f}" for x in lobe["base_color"]) + "  Radius (mm) "
                        + " ".join(f"{x:.4g}" for x in lobe["radius_mm"]) + f"  IOR {lobe['ior']:g}")
         for e, t, c in zip(res.fit_error, res.target_R_total, res.cycles_R_total):
-            out.append(f"  {e['channel']}: target total {t:.4f}, Cycles {c:.4f}, max CDF error "
-                       f"{e['max_cdf_error']:.3f}")
+            out.append(f"  {e['channel']}: target total {t:.4f} per entering flux, Cycles renders {c:.4f} "
+                       f"(light entering {res.light_entering[0]:.4f}), max CDF error {e['max_cdf_error']:.3f}")
         out += [f"warning: {w}" for w in res.warnings]
         return "\n".join(out) + "\n"
 

@@ -1,9 +1,12 @@
 """Measure Cycles' subsurface response and write addon/bake/data/cycles_calibration.json.
 
 For each method (RANDOM_WALK, RANDOM_WALK_SKIN) and Base Color A on a grid, renders
-the total and the radial CDF C(a) of a thick slab (radius 1 scene unit, IOR 1.4,
-entry roughness α = 0.16, i.e. Principled Roughness 0.4; anisotropy 0) with the
-recipe of blender.md §2 (addon/blender/cycles_harness.py). Three albedos share one render
+the total and the radial CDF C(a) of a thick slab with the recipe of blender.md §2
+(addon/blender/cycles_harness.py), on a Principled BSDF set up exactly like one lobe of the
+node group as the artist gets it: radius 1 scene unit, IOR 1.4, Roughness 0.4, Specular IOR
+Level 0.5 (the specular layer on), anisotropy 0. The highlight is rendered on its own (Base
+Color black, no subsurface) and subtracted, so the table holds the subsurface light the group
+renders, the specular layer's share already taken (issue #14). Three albedos share one render
 (one per RGB channel). Run with the pinned pip bpy:
 
     .venv/bin/python scripts/calibrate_cycles.py [--samples 4096]
@@ -25,7 +28,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 ALBEDO = [0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 1.0]
 A_OVER_R = np.geomspace(0.003, 8.0, 14).tolist()
-IOR, ROUGHNESS = 1.4, 0.16
+IOR, ROUGHNESS, SPECULAR_LEVEL = 1.4, 0.4, 0.5
+#: The totals are rendered with this many times the samples: with the specular layer on, a dark skin's walk is
+#: chosen less often at the camera hit, and 4096 samples left its total ~0.7 % noisy (issue #14 wants 1 %).
+TOTAL_SAMPLES_FACTOR = 4
 
 
 def main() -> int:
@@ -43,12 +49,16 @@ def main() -> int:
         total = np.zeros(len(ALBEDO))
         for k in range(0, len(ALBEDO), 3):
             albedo = (ALBEDO + [ALBEDO[-1]] * 2)[k:k + 3]
-            rig = H.cdf_rig(lambda: H.sss_node_material("cal", method, albedo, 1.0, IOR, ROUGHNESS), args.samples)
+            rig = H.cdf_rig(lambda: H.principled_lobe_material("cal", method, albedo, 1.0, IOR, ROUGHNESS,
+                                                               SPECULAR_LEVEL), args.samples)
             rig.set_hole(None)
-            tot = rig.render()
+            rig.scene.cycles.samples = TOTAL_SAMPLES_FACTOR * args.samples  # the totals set every bake's Base Color
+            highlight = rig.render_with(H.specular_twin_material("highlight", IOR, ROUGHNESS, SPECULAR_LEVEL))
+            tot = rig.render() - highlight
+            rig.scene.cycles.samples = args.samples
             for j, a in enumerate(A_OVER_R):
                 rig.set_hole(a)
-                vals = rig.render()
+                vals = rig.render() - highlight
                 for c in range(3):
                     if k + c < len(ALBEDO):
                         cdf[k + c, j] = vals[c]
@@ -63,12 +73,18 @@ def main() -> int:
         "blender_version": bpy.app.version_string,
         "measured": datetime.date.today().isoformat(),
         "recipe": "radial CDF: sun (strength pi) through an annulus occluder, 4x4 px orthographic camera on the axis "
-                  "(blender.md section 2); SSS node, radius 1, scale 1; world Background black (no ambient light)",
+                  "(blender.md section 2); Principled BSDF as one lobe of the node group (Subsurface Weight 1, "
+                  "radius 1, scale 1, specular layer on), the highlight rendered alone and subtracted; world "
+                  "Background black (no ambient light)",
         "ior": IOR,
-        "entry_roughness_alpha": ROUGHNESS,
+        "roughness": ROUGHNESS,
+        "entry_roughness_alpha": ROUGHNESS**2,
+        "specular_ior_level": SPECULAR_LEVEL,
+        "specular_albedo_normal": H.specular_albedo(IOR, ROUGHNESS, samples=2048),
         "anisotropy": 0.0,
         "samples": args.samples,
-        "noise": "about +-0.001 per value at 4096 samples",
+        "total_samples": TOTAL_SAMPLES_FACTOR * args.samples,
+        "noise": "about +-0.001 per CDF value at 4096 samples; totals about +-0.0002",
         "applies_to": f"bakes for Blender {bpy.app.version[0]}.{bpy.app.version[1]} up to the next version measured "
                       "with the same SSS semantics (cycles_model.calibration_for)",
         "methods": methods,

@@ -15,7 +15,6 @@ import sys
 import numpy as np
 
 RADII = [0.1, 0.3, 1.0, 3.0]
-TOTAL_MM = 20.0  # C(20 mm) holds ≥ 99 % of every preset's energy: the rendered total
 
 
 def main() -> int:
@@ -33,18 +32,21 @@ def main() -> int:
     names = args.presets.split(",") if args.presets else [p.name for p in lib.presets.values() if p.kind == "skin"]
     rows = []
     for name in names:
-        res = bake(lib.get(name).skin, "skin")
+        preset = lib.get(name)
+        roughness = float(preset.surface.get("roughness", 0.4))
+        res = bake(preset.skin, "skin", roughness=roughness)
         t = res.target
         cdf = profile_cdf(t)
         with stdout_to_stderr():  # Blender logs each render to fd 1
-            measured, noise = measure_baked_cdf(res.to_json(), RADII + [TOTAL_MM])
+            measured, noise = measure_baked_cdf(res.to_json(), RADII + [None], roughness=roughness)
         total, measured, noise = measured[:, -1], measured[:, :-1], noise[:, :-1]
         total_err = total / np.array(res.cycles_R_total) - 1
-        want = np.array([np.interp(RADII, t.r_mm, cdf[c]) for c in range(3)])
-        err = np.max(np.abs(measured - want), axis=1) / t.R_total
+        entering = np.array(res.light_entering)  # the target is per entering flux, the render per incident
+        want = np.array([np.interp(RADII, t.r_mm, cdf[c]) for c in range(3)]) * entering[:, None]
+        err = np.max(np.abs(measured - want), axis=1) / (t.R_total * entering)
         rows.append({"preset": name, "method": res.method, "lobes": len(res.lobes),
                      "fit_error": [e["max_cdf_error"] for e in res.fit_error], "cycles_vs_target": err.tolist(),
-                     "noise": (noise.max(axis=1) / t.R_total).tolist(), "cycles_R_total": res.cycles_R_total,
+                     "noise": (noise.max(axis=1) / (t.R_total * entering)).tolist(), "cycles_R_total": res.cycles_R_total,
                      "rendered_total": total.tolist(), "total_error": total_err.tolist()})
         print(f"{name}: {res.method}, {len(res.lobes)} lobe(s), fit error "
               + "/".join(f"{e['max_cdf_error']:.3f}" for e in res.fit_error) + ", measured Cycles vs target "

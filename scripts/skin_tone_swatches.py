@@ -34,13 +34,15 @@ def linear_to_srgb(rgb) -> np.ndarray:
     return np.clip(colour_module().models.eotf_inverse_sRGB(np.clip(np.asarray(rgb, float), 0.0, 1.0)), 0.0, 1.0)
 
 
-def rendered_rgb(skin) -> np.ndarray:
-    """Total reflectance Cycles renders for the preset's bake (linear Rec.709, specular off)."""
+def rendered_rgb(preset) -> np.ndarray:
+    """Subsurface light Cycles renders for the preset's bake (linear Rec.709, the group as built: its specular layer
+    on at the preset's roughness, the highlight subtracted), per unit incident flux."""
     from multilayer_skin.addon.bake.bake import bake
     from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
 
-    res = bake(skin, "skin")
-    measured, _ = measure_baked_cdf(res.to_json(), [20.0], seeds=(1, 2), samples=1024)
+    roughness = float(preset.surface.get("roughness", 0.4))
+    res = bake(preset.skin, "skin", roughness=roughness)
+    measured, _ = measure_baked_cdf(res.to_json(), [None], seeds=(1, 2), samples=1024, roughness=roughness)
     return measured[:, 0]
 
 
@@ -62,7 +64,8 @@ def main() -> int:
         lab = skin_lab(p.skin, anchor)
         f0 = surface_fresnel(p.skin.eta)
         seen = lambda rgb: (1 - f0) * np.asarray(rgb) + (f0 if anchor.specular_included else 0.0)  # noqa: E731
-        rendered, model_rgb = seen(rendered_rgb(p.skin)), seen(skin_total_rgb(p.skin))
+        model_rgb = seen(skin_total_rgb(p.skin))
+        rendered = rendered_rgb(p) + (f0 if anchor.specular_included else 0.0)  # the surface's share is in it
         x = i * (3 * TILE + 8)
         img[:, x:x + TILE] = lab_to_srgb(lab, anchor.observer)
         img[:, x + TILE:x + 2 * TILE] = linear_to_srgb(rendered)

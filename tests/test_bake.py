@@ -29,15 +29,18 @@ def test_contract(baked):
     for lobe in out["lobes"]:
         assert {"weight", "base_color", "radius_mm", "ior", "anisotropy"} <= set(lobe)
         assert all(0 <= c <= 1 for c in lobe["base_color"]) and all(r > 0 for r in lobe["radius_mm"])
-    assert out["cycles_R_total"] == pytest.approx(out["target_R_total"], rel=2e-3)
+    # what the group renders is the target (per entering flux) × the light the rough surface lets in
+    assert out["cycles_R_total"] == pytest.approx(np.array(out["target_R_total"]) * out["light_entering"], rel=2e-3)
     assert all(e["max_cdf_error"] < 0.2 for e in out["fit_error"])
 
 
 def test_totals_follow_measured_table(baked):
-    """The Base Color chosen reproduces the target total through the *measured* Cycles response."""
+    """The Base Color chosen reproduces the target total through the *measured* Cycles response (measured on the
+    group's Principled lobe with its specular layer at roughness 0.4, the bake's roughness here)."""
     resp = calibration()["RANDOM_WALK_SKIN"]
     lobe = baked.lobes[0]
-    assert resp.total_at(lobe["base_color"]) == pytest.approx(baked.target_R_total, rel=2e-3)
+    want = np.array(baked.target_R_total) * baked.light_entering
+    assert resp.total_at(lobe["base_color"]) == pytest.approx(want, rel=2e-3)
 
 
 def test_version_switch():
@@ -193,21 +196,35 @@ def test_closed_loop_cycles_cdf(baked):
     radii = [0.1, 0.3, 1.0, 3.0]
     measured, noise = measure_baked_cdf(baked.to_json(), radii)
     for c in range(3):
-        want = np.interp(radii, target.r_mm, cdf[c])
+        want = np.interp(radii, target.r_mm, cdf[c]) * baked.light_entering[c]  # per incident flux, as rendered
         bound = baked.fit_error[c]["max_cdf_error"] * target.R_total[c] + 4 * noise[c] + 0.003
         assert np.all(np.abs(measured[c] - want) <= bound), (c, measured[c], want, bound)
 
 
+SKIN_PRESETS = [p.name for p in LIB.presets.values() if p.kind == "skin"]
+
+
 @pytest.mark.slow
-def test_closed_loop_cycles_total(baked):
-    """What Cycles renders in total (C at 20 mm, ≥ 99 % of the energy) is the bake's stated ``cycles_R_total``:
-    within 1.5 % + 4 × the render noise. A world that lit the slab (the Background node's 0.05 grey default,
-    issue #14) read 5 % above the table and biased every bake by as much."""
+@pytest.mark.parametrize("name", SKIN_PRESETS)
+def test_closed_loop_cycles_total(name):
+    """Issue #14: what Cycles renders with the node group as built (specular layer on, the preset's roughness; the
+    highlight rendered alone and subtracted) is the bake's stated ``cycles_R_total`` within 1 % per channel
+    (4096 samples, two seeds), and that statement is the physically right one: the target (per unit flux
+    entering) × the light the surface lets in, 1 − E with E the rough dielectric's albedo at normal incidence
+    (checked here against the smooth Fresnel closed form it must stay close to at skin roughness).
+    A world that lit the slab (the Background node's 0.05 grey default) had read 5 % high."""
     from multilayer_skin.addon.blender.cycles_harness import measure_baked_cdf
 
-    measured, noise = measure_baked_cdf(baked.to_json(), [20.0], seeds=(3, 4), samples=1024)
-    claim = np.array(baked.cycles_R_total)
-    assert np.all(np.abs(measured[:, 0] - claim) <= 0.015 * claim + 4 * noise[:, 0]), (measured[:, 0], claim, noise)
+    preset = LIB.get(name)
+    roughness = float(preset.surface.get("roughness", 0.4))
+    res = bake(preset.skin, "skin", roughness=roughness)
+    measured, noise = measure_baked_cdf(res.to_json(), [None], seeds=(3, 4), samples=4096, roughness=roughness)
+    claim = np.array(res.cycles_R_total)
+    assert np.all(np.abs(measured[:, 0] - claim) <= 0.01 * claim), (measured[:, 0], claim, noise[:, 0])
+    f0 = ((preset.skin.eta - 1) / (preset.skin.eta + 1)) ** 2
+    assert res.light_entering[0] == pytest.approx(1 - f0, abs=2e-3)
+    reachable = [e["total_error"] for e in res.fit_error]
+    assert claim == pytest.approx(np.array(res.target_R_total) * res.light_entering, rel=2e-3), reachable
 
 
 @pytest.mark.slow

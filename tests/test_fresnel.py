@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from multilayer_skin.addon.physics.fresnel import (
+    rough_dielectric_reflectance,
     boundary_factor,
     diffuse_fresnel_reflectance,
     diffuse_fresnel_reflectance_exact,
@@ -47,3 +48,59 @@ def test_bad_eta():
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError):
             diffuse_fresnel_reflectance(bad)
+
+
+# ----------------------------------------------------------------------------- rough dielectric surface (issue #14)
+def _ggx_monte_carlo(eta: float, roughness: float, n: int = 400_000, seed: int = 5) -> float:
+    """A second method for E(μ = 1): GGX normals drawn with pdf D(h) cos θ_h (tan²θ_h = α² u/(1 − u)), mirrored,
+    each weighted by F(cos θ_h) · G₂/G₁ (G₁ = 1 along the normal). Standard error ~1e-5 here."""
+    rng = np.random.default_rng(seed)
+    a2 = roughness**4
+    u = rng.random(n)
+    cos_h = 1.0 / np.sqrt(1.0 + a2 * u / (1.0 - u))
+    cos_i = 2.0 * cos_h**2 - 1.0
+    ok = cos_i > 0
+    lam = 0.5 * (-1.0 + np.sqrt(1.0 + a2 * (1.0 - cos_i[ok] ** 2) / cos_i[ok] ** 2))
+    r0 = ((eta - 1) / (eta + 1)) ** 2
+    c = cos_h[ok]  # Fresnel from outside at cos θ = c, written out (Snell in the medium, s and p)
+    ct = np.sqrt(1.0 - (1.0 - c**2) / eta**2)
+    rs = (c - eta * ct) / (c + eta * ct)
+    rp = (eta * c - ct) / (eta * c + ct)
+    F = 0.5 * (rs**2 + rp**2)
+    assert np.isclose(F.max(), r0, rtol=0.5)
+    return float(np.sum(F / (1.0 + lam)) / n)
+
+
+def test_smooth_surface_reflects_the_normal_fresnel_value():
+    for eta in (1.33, 1.4, 1.5, 2.0):
+        assert rough_dielectric_reflectance(eta, 0.0) == pytest.approx(((eta - 1) / (eta + 1)) ** 2, rel=1e-12)
+    assert rough_dielectric_reflectance(1.0, 0.5) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("eta,roughness", [(1.4, 0.4), (1.4, 0.7), (1.33, 0.3), (1.5, 1.0)])
+def test_rough_surface_against_a_monte_carlo(eta, roughness):
+    assert rough_dielectric_reflectance(eta, roughness) == pytest.approx(_ggx_monte_carlo(eta, roughness), abs=1e-4)
+
+
+def test_rough_surface_loses_energy_to_shadowing_only():
+    """Single-scattering GGX stays within [0, 1] and loses energy to shadowing at high roughness (at low roughness
+    it can exceed the smooth value off the normal, where facets tilted towards grazing reflect more)."""
+    for mu in (1.0, 0.6, 0.2):
+        vals = [rough_dielectric_reflectance(1.4, r, mu=mu) for r in (0.0, 0.3, 0.6, 0.9)]
+        assert all(0 < v < 1 for v in vals) and vals[-1] < vals[0]
+    with pytest.raises(ValueError, match="roughness"):
+        rough_dielectric_reflectance(1.4, 1.5)
+    with pytest.raises(ValueError, match="mu"):
+        rough_dielectric_reflectance(1.4, 0.4, mu=0.0)
+
+
+@pytest.mark.slow
+def test_rough_surface_is_what_cycles_specular_layer_reflects():
+    """Cycles' Principled specular layer (Base Color black) under a uniform white world, seen along the normal:
+    its directional albedo, a third method. Cycles' multiscatter GGX adds a little at high roughness."""
+    pytest.importorskip("bpy")
+    from multilayer_skin.addon.blender.cycles_harness import specular_albedo
+
+    for eta, roughness in ((1.4, 0.4), (1.33, 0.3), (1.45, 0.5)):
+        assert specular_albedo(eta, roughness, samples=1024) == pytest.approx(
+            rough_dielectric_reflectance(eta, roughness), rel=0.01)

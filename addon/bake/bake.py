@@ -48,6 +48,10 @@ class BakeResult:
     footprint_mm: float | None = None
     #: the Blender whose measured Cycles response the fit used
     calibration_measured_in: str = ""
+    #: share of a normal beam the skin's rough dielectric surface lets in (1 − its directional albedo), per channel
+    light_entering: list[float] = field(default_factory=list)
+    #: the surface the expectation counts: {"ior", "roughness", "specular_albedo", "counted"}
+    surface: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {
@@ -64,6 +68,8 @@ class BakeResult:
             "fit_radial_range_mm": self.fit_radial_range_mm,
             "footprint_mm": self.footprint_mm,
             "calibration_measured_in": self.calibration_measured_in,
+            "light_entering": self.light_entering,
+            "surface": self.surface,
             "timing_ms": self.timing_ms,
         }
 
@@ -99,16 +105,17 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
 
 def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DEFAULT_MAX_LOBES,
                  tolerance: float = DEFAULT_FIT_TOLERANCE, min_lobes: int = 1, footprint_mm: float | None = None,
-                 cal: dict | None = None) -> tuple[str, FitResult, float, np.ndarray]:
+                 cal: dict | None = None, scale: float = 1.0) -> tuple[str, FitResult, float, np.ndarray]:
     """The lobe search of a bake on an RGB target: (method, fit, worst CDF error, comparison radii (3, P) mm),
     against the response table ``cal`` (default: the one measured in Blender 5.0).
 
     Each method gets 1 … ``max_lobes`` lobes until the fit is within ``tolerance`` or another lobe no longer pays.
     ``footprint_mm`` (mm of skin per pixel): the fit compares CDFs from half a pixel outward only, since what lies
-    inside is averaged by the pixel (its energy still counts, through C at the first radius).
+    inside is averaged by the pixel (its energy still counts, through C at the first radius). ``scale`` multiplies
+    the target into the table's units (:func:`surface_shares`); the fit errors are relative and do not change.
     """
-    totals = target.R_total
-    cdf = profile_cdf(target)
+    totals = target.R_total * scale
+    cdf = profile_cdf(target) * scale
     radii = comparison_radii(target.r_mm, cdf, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
     tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
     cal = cal or calibration()
@@ -127,11 +134,37 @@ def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DE
     return (*best, radii)
 
 
+def surface_shares(meta: dict, ior: float, roughness: float) -> tuple[float, float, float]:
+    """How the skin's specular surface is counted: (light entering, fit scale, render scale).
+
+    The physically right subsurface light of a normal beam seen along the normal is the target (per unit flux
+    entering the skin, the exit through the surface included) × the light entering, 1 − E(μ = 1) with E the
+    directional albedo of the rough dielectric surface (:func:`addon.physics.fresnel.rough_dielectric_reflectance`).
+    Cycles counts the surface once, where the camera ray meets it (the Principled layering weight, 1 − its own E);
+    for a normal beam and view that is the same share by reciprocity. The table (``meta``) was measured with the
+    specular layer on at its own IOR and roughness, so the fit targets ``target × fit scale`` (the table's
+    units), and the table's totals become what the group renders at ``ior`` and ``roughness`` through the render
+    scale (1 − E) / (1 − E_table). A table measured without the layer (``specular_ior_level`` absent or 0) has
+    E_table = 0.
+    """
+    from ..physics.fresnel import rough_dielectric_reflectance
+
+    entering = 1.0 - rough_dielectric_reflectance(ior, roughness)
+    e_table = 0.0
+    if float(meta.get("specular_ior_level", 0.0)) > 0:
+        e_table = rough_dielectric_reflectance(float(meta.get("ior", 1.4)), float(meta.get("roughness", 0.4)))
+    return entering, 1.0 - e_table, entering / (1.0 - e_table)
+
+
 def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
          max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
          settings: ColourSettings | None = None, min_lobes: int = 1, footprint_mm: float | None = None,
-         profile_tolerance: float = DEFAULT_TOLERANCE) -> BakeResult:
+         profile_tolerance: float = DEFAULT_TOLERANCE, roughness: float = 0.4) -> BakeResult:
     """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
+
+    ``roughness``: the skin surface's (the group's Roughness input). ``cycles_R_total`` is what the group renders
+    with its specular layer on, per unit incident flux of a normal beam seen along the normal: target × light
+    entering (:func:`surface_shares`) wherever the target is reachable.
 
     ``method=None`` tries both random-walk methods and keeps the better fit. ``min_lobes`` = ``max_lobes``
     fixes the lobe count (used by the map lookups, whose samples must match the preset's bake).
@@ -148,24 +181,29 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
         raise InputError(f"fit tolerance must be in (0, 1], got {tolerance!r}", where="--tolerance")
     if footprint_mm is not None and not (isinstance(footprint_mm, (int, float)) and 0 < footprint_mm < math.inf):
         raise InputError(f"must be finite mm per pixel > 0, got {footprint_mm!r}", where="--footprint-mm")
+    if isinstance(roughness, bool) or not (isinstance(roughness, (int, float)) and 0.0 <= roughness <= 1.0):
+        raise InputError(f"must be in 0–1, got {roughness!r}", where="--roughness")
     target, warnings = rgb_target(source, kind, model, settings, profile_tolerance=profile_tolerance)
     totals = target.R_total
     if np.any(totals <= 0):
         raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
     cal, native = calibration_for(sem)
-    m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm, cal)
+    ior = float(source.eta if kind == "skin" else source.layers[0].eta)
+    some = cal[method or METHODS[0]].meta
+    entering, fit_scale, render_scale = surface_shares(some, ior, float(roughness))
+    m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm, cal,
+                                        fit_scale)
     if score > tolerance:
         warnings.append(f"fit error {score:.3f} exceeds the tolerance {tolerance:g} with up to {max_lobes} lobe(s)")
     for c, name in enumerate("RGB"):
         if not fit.reachable[c]:
             rng = cal[m].total
-            warnings.append(f"channel {name}: target total {totals[c]:.4f} is outside what {m} can render "
-                            f"({rng.min():.3f}–{rng.max():.3f}); baked the nearest reachable value")
+            warnings.append(f"channel {name}: target total {totals[c] * fit_scale:.4f} is outside what {m} can "
+                            f"render ({rng.min():.3f}–{rng.max():.3f}); baked the nearest reachable value")
     warnings += list(sem.notes)
     if not native:
         warnings.append(f"no Cycles response measured for Blender {sem.version[0]}.{sem.version[1]}'s semantics: "
                         "values converted from the 4.2–5.1 table")
-    ior = float(source.eta if kind == "skin" else source.layers[0].eta)
     lobes = []
     for lobe in fit.lobes:
         color, radius = (lobe.albedo, lobe.radius_mm) if native else to_version(m, lobe.albedo, lobe.radius_mm, sem)
@@ -173,8 +211,11 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
                       "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
     errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
                "total_error": float(fit.total_error[c])} for c in range(3)]
+    surface = {"ior": ior, "roughness": float(roughness), "specular_albedo": 1.0 - entering,
+               "counted": "target (per unit flux entering) × light entering (1 − the rough surface's albedo at normal "
+                          "incidence); the group's specular layer takes that share where the camera ray meets it"}
     return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
-                      [float(x) for x in fit.cycles_total], [float(x) for x in totals], errors, warnings, model,
-                      sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,
+                      [float(x) * render_scale for x in fit.cycles_total], [float(x) for x in totals], errors,
+                      warnings, model, sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,
                       [float(radii.min()), float(radii.max())], footprint_mm,
-                      str(cal[m].meta.get("blender_version", "?")))
+                      str(cal[m].meta.get("blender_version", "?")), [entering] * 3, surface)

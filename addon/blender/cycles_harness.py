@@ -140,6 +140,37 @@ def sss_node_material(name: str, method: str, albedo, radius, ior: float = 1.4, 
     return mat
 
 
+def principled_lobe_material(name: str, method: str, albedo, radius, ior: float = 1.4, roughness: float = 0.4,
+                             specular_level: float = 0.5):
+    """A Principled BSDF set up like one lobe of the node group: Subsurface Weight 1, Base Color ``albedo``,
+    Radius ``radius`` (Scale 1), IOR and Subsurface IOR ``ior``, the skin's specular layer on top."""
+    mat = new_material(name)
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.subsurface_method = method
+    _input(bsdf, "Base Color").default_value = (*[float(x) for x in np.broadcast_to(albedo, 3)], 1.0)
+    _input(bsdf, "Subsurface Weight").default_value = 1.0
+    _input(bsdf, "Subsurface Scale").default_value = 1.0
+    _input(bsdf, "Subsurface Radius").default_value = tuple(float(x) for x in np.broadcast_to(radius, 3))
+    _input(bsdf, "IOR").default_value = ior
+    _input(bsdf, "Subsurface IOR").default_value = ior
+    _input(bsdf, "Roughness").default_value = roughness
+    _input(bsdf, "Specular IOR Level").default_value = specular_level
+    return mat
+
+
+def specular_twin_material(name: str, ior: float = 1.4, roughness: float = 0.4, specular_level: float = 0.5):
+    """The specular layer alone (Base Color black, no subsurface): what a skin material adds on top of its
+    subsurface light, rendered separately so a measurement can subtract it."""
+    mat = new_material(name)
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    _input(bsdf, "Base Color").default_value = (0.0, 0.0, 0.0, 1.0)
+    _input(bsdf, "Subsurface Weight").default_value = 0.0
+    _input(bsdf, "IOR").default_value = ior
+    _input(bsdf, "Roughness").default_value = roughness
+    _input(bsdf, "Specular IOR Level").default_value = specular_level
+    return mat
+
+
 def _input(node, name: str):
     for sock in node.inputs:  # by iteration: unavailable sockets raise KeyError on lookup (blender.md §2.2)
         if sock.name == name:
@@ -174,6 +205,14 @@ class CdfRig:
         self.scene.render.filepath = self.path
         bpy.ops.render.render(write_still=True)
         return read_exr_mean(self.path)
+
+    def render_with(self, material) -> np.ndarray:
+        """Render with ``material`` on the slab instead (then put the slab's own material back)."""
+        self.slab.data.materials[0] = material
+        try:
+            return self.render()
+        finally:
+            self.slab.data.materials[0] = self.material
 
     def set_hole(self, a: float | None) -> None:
         bpy = _bpy()
@@ -242,8 +281,69 @@ def view_response(make_material, angles_deg, samples: int = 1024, seed: int = 0,
     return np.array(out)
 
 
-def read_exr_mean(path: str) -> np.ndarray:
-    """Mean RGB of an EXR (OpenImageIO)."""
+def _half_plane(name: str, size: float, z: float):
+    """A black occluder over x < 0 (invisible to the camera): the shadow edge lies on the y axis."""
+    bpy = _bpy()
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(-size, -size, z), (0.0, -size, z), (0.0, size, z), (-size, size, z)], [], [(0, 1, 2, 3)])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.visible_camera = False
+    mat = new_material(name + "_black")
+    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (0, 0, 0, 1)
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    obj.data.materials.append(mat)
+    return obj
+
+
+def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5, columns: int = 420,
+                rows: int = 16, samples: int = 256, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The exitance across a straight shadow edge (1 scene unit = 1 mm): a thick slab under a sun of strength π
+    whose light is blocked over x < 0 by an occluder just above the surface, seen by an orthographic camera
+    ``2 × half_width_mm`` wide, ``columns`` × ``rows`` pixels; a white Lambertian surface renders 1 on the lit side.
+
+    ``make_highlight()`` (the same surface's specular layer alone; like ``make_material``, called after the scene
+    reset, which frees every earlier datablock) is rendered too and subtracted per pixel.
+    Returns (pixel centres x (columns,) mm, column means (3, columns), their noise (3, columns): the spread of the
+    rows, which see the same x, over √rows).
+    """
+    bpy = _bpy()
+    sc = reset_scene(samples, seed)
+    sc.render.resolution_x, sc.render.resolution_y = columns, rows
+    slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
+    material = make_material()
+    slab.data.materials.append(material)
+    _half_plane("occluder", 4.0 * SLAB_SIZE, 1e-4)
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 2.0 * half_width_mm
+    cam = bpy.data.objects.new("cam", cam_data)
+    cam.location = (0, 0, 50)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    sun_data = bpy.data.lights.new("sun", "SUN")
+    sun_data.energy = math.pi
+    sun_data.angle = 0.0
+    sc.collection.objects.link(bpy.data.objects.new("sun", sun_data))
+    path = os.path.join(tempfile.mkdtemp(prefix="mls_edge_"), "edge.exr")
+    sc.render.filepath = path
+
+    def frame():
+        bpy.ops.render.render(write_still=True)
+        return read_exr(path)[..., :3]
+
+    img = frame()
+    if make_highlight is not None:
+        slab.data.materials[0] = make_highlight()
+        img = img - frame()
+    cols = np.transpose(img, (2, 0, 1))  # (3, rows, columns)
+    x = -half_width_mm + (np.arange(columns) + 0.5) * (2.0 * half_width_mm / columns)
+    return x, cols.mean(axis=1), cols.std(axis=1, ddof=1) / math.sqrt(rows)
+
+
+def read_exr(path: str) -> np.ndarray:
+    """The pixels (height, width, channels) of an EXR (OpenImageIO), top row first."""
     import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(path)
@@ -251,39 +351,74 @@ def read_exr_mean(path: str) -> np.ndarray:
         raise OSError(f"cannot read {path}: {oiio.geterror()}")
     px = inp.read_image(format="float")
     inp.close()
-    return np.asarray(px, dtype=float)[..., :3].reshape(-1, 3).mean(axis=0)
+    return np.asarray(px, dtype=float)
+
+
+def read_exr_mean(path: str) -> np.ndarray:
+    """Mean RGB of an EXR (OpenImageIO)."""
+    return read_exr(path)[..., :3].reshape(-1, 3).mean(axis=0)
 
 
 def measure_baked_cdf(bake_json: dict, radii_mm, seeds=(1, 2), samples: int = 2048, lookups: dict | None = None,
-                      maps: tuple[float, float] | None = None):
+                      maps: tuple[float, float] | None = None, roughness: float = 0.4, specular: bool = True):
     """Render a baked Multilayer Skin group with the radial-CDF recipe (1 scene unit = 1 mm).
 
-    The group's specular layer is switched off for the measurement (its highlight would land in the
-    camera pixel). ``lookups`` (the bake's lookup curves) and ``maps`` (Melanin Map, Hemoglobin Map values,
-    as a uniform texture would feed them) render a texel of a mapped skin. Returns (mean CDF (3, n), noise
+    The group is rendered as built (``specular``: its specular layer on, at ``roughness``); the highlight, which
+    lands in the camera pixel, is measured on its own with :func:`specular_twin_material` and subtracted, so what
+    is returned is the subsurface light the artist's material renders. ``specular=False`` switches the layer off
+    instead (Specular IOR Level 0, which also makes the walk's entry index 1.01). ``radii_mm`` may hold ``None``
+    for the total (no occluder). ``lookups`` (the bake's lookup curves) and ``maps`` (Melanin Map, Hemoglobin Map
+    values, as a uniform texture would feed them) render a texel of a mapped skin. Returns (mean CDF (3, n), noise
     estimate (3, n) from the seed-to-seed spread).
     """
-    bpy = _bpy()
     from ...nodes.skin_group import apply_to_material
 
     def make():
         mat = new_material("baked")
-        node = apply_to_material(mat, bake_json, lookups, 0.4, 1.0)
+        node = apply_to_material(mat, bake_json, lookups, roughness, 1.0)
         if maps is not None:
             node.inputs["Melanin Map"].default_value, node.inputs["Hemoglobin Map"].default_value = maps
-        for inner in node.node_tree.nodes:
-            if inner.bl_idname == "ShaderNodeBsdfPrincipled":
-                _input(inner, "Specular IOR Level").default_value = 0.0
+        if not specular:
+            for inner in node.node_tree.nodes:
+                if inner.bl_idname == "ShaderNodeBsdfPrincipled":
+                    _input(inner, "Specular IOR Level").default_value = 0.0
         return mat
 
     runs = []
     for seed in seeds:
         rig = cdf_rig(make, samples=samples, seed=seed)
+        highlight = 0.0
+        if specular:
+            rig.set_hole(None)
+            highlight = rig.render_with(specular_twin_material("highlight", float(bake_json["lobes"][0]["ior"]),
+                                                               roughness))
         vals = []
         for a in radii_mm:
-            rig.set_hole(float(a))
-            vals.append(rig.render())
+            rig.set_hole(None if a is None else float(a))
+            vals.append(rig.render() - highlight)
         runs.append(np.array(vals).T)
     runs = np.array(runs)
     noise = runs.std(axis=0, ddof=1) if len(seeds) > 1 else np.zeros_like(runs[0])
     return runs.mean(axis=0), noise
+
+
+def specular_albedo(ior: float = 1.4, roughness: float = 0.4, samples: int = 1024, seed: int = 0) -> float:
+    """What Cycles' Principled specular layer reflects of a uniform white world seen along the normal: by
+    reciprocity its directional albedo E(μ = 1), the light the layer keeps from entering the skin."""
+    bpy = _bpy()
+    sc = reset_scene(samples, seed)
+    sc.world = uniform_world("white", (1.0, 1.0, 1.0))
+    sc.render.resolution_x = sc.render.resolution_y = 4
+    slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
+    slab.data.materials.append(specular_twin_material("highlight", ior, roughness))
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 0.002
+    cam = bpy.data.objects.new("cam", cam_data)
+    cam.location = (0, 0, 50)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    path = os.path.join(tempfile.mkdtemp(prefix="mls_spec_"), "spec.exr")
+    sc.render.filepath = path
+    bpy.ops.render.render(write_still=True)
+    return float(read_exr_mean(path).mean())

@@ -110,7 +110,8 @@ def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
     from ..skin.spectral_profile import ColourSettings
 
     kw = {"blender_version": inp.blender_version, "model": inp.model,
-          "settings": ColourSettings(working_space=inp.working_space), "footprint_mm": inp.footprint_mm}
+          "settings": ColourSettings(working_space=inp.working_space), "footprint_mm": inp.footprint_mm,
+          "roughness": inp.roughness}
     res = bake(inp.source, inp.kind, method=inp.method, max_lobes=inp.max_lobes, tolerance=inp.tolerance, **kw)
     lk_json = None
     if inp.lookups:

@@ -281,12 +281,12 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     rgb_total = weights_for(lam, settings) @ r_lam
     bakes, targets = {}, {}
     if "multipole" in models:
-        res = bake(spectral, "stack", max_lobes=1, settings=settings, model=bake_model)
+        res = bake(spectral, "stack", max_lobes=1, settings=settings, model=bake_model, roughness=roughness)
         bakes["multipole"], targets["multipole"] = res.to_json(), res.target
     if "dipole" in models:
         eq = homogeneous_equivalent(spectral)
         eq = type(eq)(eq.layers, eq.outside_eta, eq.below_eta, wavelengths_nm=spectral.wavelengths_nm)
-        res = bake(eq, "stack", max_lobes=1, model="dipole", settings=settings)
+        res = bake(eq, "stack", max_lobes=1, model="dipole", settings=settings, roughness=roughness)
         bakes["dipole"], targets["dipole"] = res.to_json(), res.target
     steps.step("baked the models")
     bands = band_coefficients(params, lam, rgb_total, r_lam)

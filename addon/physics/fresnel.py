@@ -85,3 +85,56 @@ def boundary_factor(eta: float) -> float:
     """Internal-reflection factor A = (1 + F_dr) / (1 − F_dr) (dimensionless, ≥ ~1)."""
     f = diffuse_fresnel_reflectance(eta)
     return (1.0 + f) / (1.0 - f)
+
+
+def rough_dielectric_reflectance(eta: float, roughness: float, mu: float = 1.0, n: int = 96) -> float:
+    """Directional albedo E(μ) of a rough dielectric surface seen from outside: the share of a collimated beam at
+    cos θ = ``mu`` that the surface reflects (GGX microfacets with α = ``roughness``², height-correlated Smith
+    shadowing, single scattering), so 1 − E is the light entering the skin.
+
+    E = ∫ D(h) F(o·h) G₂(o, i) (o·h) / μ dω_h over the microfacet normals h whose mirror direction i leaves the
+    surface (f_r = D F G₂ / (4 μ μᵢ) and dωᵢ = 4 (o·h) dω_h). Gauss–Legendre in cos θ_h and φ_h (``n`` × ``n``,
+    ~1e-5). ``roughness`` → 0 gives the smooth Fresnel reflectance F(μ). ``eta``: n_skin / n_outside.
+    """
+    eta, roughness, mu = float(eta), float(roughness), float(mu)
+    if not (np.isfinite(eta) and eta > 0):
+        raise ValueError(f"relative index must be finite and > 0, got {eta!r}")
+    if not 0.0 <= roughness <= 1.0:
+        raise ValueError(f"roughness must be in [0, 1], got {roughness!r}")
+    if not 0.0 < mu <= 1.0:
+        raise ValueError(f"mu must be in (0, 1], got {mu!r}")
+    alpha = roughness**2
+    if alpha < 1e-4:
+        return float(fresnel_outside(np.array([mu]), eta)[0])
+    a2 = alpha * alpha
+    # D is concentrated near the normal for small α: integrate in t ∈ (0, 1) with tan²θ_h = α² t / (1 − t)
+    t, wt = np.polynomial.legendre.leggauss(n)
+    t, wt = 0.5 * (t + 1.0), 0.5 * wt
+    tan2 = a2 * t / (1.0 - t)
+    cos_h = 1.0 / np.sqrt(1.0 + tan2)
+    d_cos = 0.5 * a2 / ((1.0 - t) ** 2) * cos_h**3  # |d cos θ_h / dt|; dω_h = |d cos θ_h| dφ_h
+    D = 1.0 / (np.pi * a2 * cos_h**4 * (1.0 + tan2 / a2) ** 2)
+    p, wp = np.polynomial.legendre.leggauss(n)
+    phi, wp = np.pi * (p + 1.0), np.pi * wp
+    sin_o = np.sqrt(max(0.0, 1.0 - mu * mu))
+    o = np.array([sin_o, 0.0, mu])
+    sin_h = np.sqrt(np.maximum(0.0, 1.0 - cos_h**2))
+    h = np.stack([sin_h[:, None] * np.cos(phi)[None, :], sin_h[:, None] * np.sin(phi)[None, :],
+                  np.broadcast_to(cos_h[:, None], (n, n))], axis=-1)
+    oh = h @ o
+    i_z = 2.0 * oh * h[..., 2] - o[2]
+
+    def lam(cos_t):
+        c = np.clip(cos_t, 1e-12, 1.0)
+        return 0.5 * (-1.0 + np.sqrt(1.0 + a2 * (1.0 - c * c) / (c * c)))
+
+    ok = (oh > 0) & (i_z > 0)
+    g2 = 1.0 / (1.0 + lam(mu) + lam(i_z))
+    F = fresnel_outside(np.clip(oh, 0.0, 1.0).ravel(), eta).reshape(oh.shape)
+    integrand = np.where(ok, D[:, None] * F * g2 * oh / mu, 0.0)
+    return float(np.sum(integrand * (wt * d_cos)[:, None] * wp[None, :]))
+
+
+def fresnel_outside(cos_i: np.ndarray, eta: float) -> np.ndarray:
+    """Unpolarised Fresnel reflectance of light arriving from outside (index 1) on a medium of relative index η."""
+    return fresnel_unpolarised(cos_i, 1.0 / eta)

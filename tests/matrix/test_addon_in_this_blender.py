@@ -45,8 +45,8 @@ def test_register_bake_rebake_unregister(addon):
 
 @pytest.mark.parametrize("method", ["RANDOM_WALK", "RANDOM_WALK_SKIN"])
 def test_closed_loop_in_this_blender(method):
-    """What this Blender's Cycles renders of a bake for it (the node group, radial-CDF recipe) is what the bake
-    states: the total within 2 % and C(1 mm) within 3 % of the total, plus 4 × the render noise. In 5.2 the
+    """What this Blender's Cycles renders of a bake for it (the node group as built, specular layer on and its
+    highlight subtracted; radial-CDF recipe) is what the bake states: the total within 2 % and C(1 mm) within 3 % of the total, plus 4 × the render noise. In 5.2 the
     Random Walk is the new one (radius = mean free path, van de Hulst albedo)."""
     from multilayer_skin.addon.bake.bake import bake
     from multilayer_skin.addon.bake.fit import mixture_cdf
@@ -55,14 +55,15 @@ def test_closed_loop_in_this_blender(method):
 
     res = bake(load_library("/nonexistent").get("fitzpatrick_iii").skin, "skin", model="multipole", max_lobes=1,
                blender_version=running(), method=method)
-    measured, noise = measure_baked_cdf(res.to_json(), [1.0, 20.0], seeds=(1, 2), samples=512)
+    measured, noise = measure_baked_cdf(res.to_json(), [1.0, None], seeds=(1, 2), samples=512)
     claim_total = np.array(res.cycles_R_total)
     assert np.all(np.abs(measured[:, 1] - claim_total) <= 0.02 * claim_total + 4 * noise[:, 1]), (
         measured[:, 1], claim_total, noise[:, 1])
     from multilayer_skin.addon.bake.cycles_model import calibration_for, semantics
 
     table, _ = calibration_for(semantics(running()))
-    claim_1mm = mixture_cdf(table[method], res.fit.lobes, np.full((3, 1), 1.0))[:, 0]
+    to_render = claim_total / res.fit.cycles_total  # table units → the group's surface (1 at the table's roughness)
+    claim_1mm = mixture_cdf(table[method], res.fit.lobes, np.full((3, 1), 1.0))[:, 0] * to_render
     assert np.all(np.abs(measured[:, 0] - claim_1mm) <= 0.03 * claim_total + 4 * noise[:, 0]), (
         measured[:, 0], claim_1mm, noise[:, 0])
 
