@@ -353,9 +353,12 @@ def _add_render(sub) -> None:
     p.add_argument("--scene", metavar="FILE.blend", help="render your own scene instead of the default")
     p.add_argument("--object", metavar="NAME", help="with --scene: the skin object")
     p.add_argument("--working-space", default="Linear Rec.709")
-    p.add_argument("--roughness", type=float, default=0.4, help="surface specular roughness of every model (0.4)")
+    p.add_argument("--roughness", type=float, default=None,
+                   help="surface specular roughness of every model (the preset's, else 0.4)")
     p.add_argument("--bake-model", default=None, metavar="MODEL",
                    help="profile model of the product's bake (default transport)")
+    p.add_argument("--no-edge", dest="edge", action="store_false",
+                   help="skip the shadow-edge anchor (edge.png, metrics 'edge')")
     p.add_argument("--json", action="store_true", help="print the metrics")
     p.set_defaults(func=_cmd_render)
 
@@ -369,15 +372,21 @@ def _cmd_render(args) -> int:
     if kind != "skin":
         raise InputError("render needs skin parameters or a skin preset", where="--preset")
     # run() validates the rest and creates --out only when every input is valid
+    roughness = args.roughness
+    if roughness is None:
+        roughness = float(preset.surface.get("roughness", 0.4)) if preset is not None else 0.4
     metrics = run(params, preset.name if preset else None, args.out, models, args.resolution, args.samples,
                   args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space),
-                  roughness=args.roughness, bake_model=args.bake_model)
+                  roughness=roughness, bake_model=args.bake_model, edge=args.edge)
 
     def table() -> str:
         out = [f"wrote {args.out}/ (contact_sheet.png, metrics.json, report.md) in {metrics['total_s']} s"]
         for m, d in metrics["models"].items():
             de = f"ΔE2000 mean {d['delta_e_mean']:.2f}, p95 {d['delta_e_p95']:.2f}" if "delta_e_mean" in d else ""
             out.append(f"  {d['label']:<42} {d['render_s']:6.1f} s  {de}")
+        for d in metrics.get("edge", {}).get("models", {}).values():
+            out.append(f"  edge: {d['label']:<36} max difference " + "/".join(f"{100 * v:.1f}" for v in
+                                                                            d["max_difference"]) + " % of lit")
         return "\n".join(out) + "\n"
 
     _emit(metrics, args.json, table)

@@ -160,7 +160,7 @@ def test_render_comparison_job_command(addon, tmp_path):
                       working_space="ACEScg")
     assert cmd[:3] == [sys.executable, "-m", "multilayer_skin"] and "--preset" in cmd
     assert cmd[cmd.index("--dermis-mm") + 1] == "1.5" and cmd[cmd.index("--working-space") + 1] == "ACEScg"
-    res = subprocess.run(cmd + ["--models", "brdf,multipole"], capture_output=True, text=True, timeout=600,
+    res = subprocess.run(cmd + ["--models", "brdf,multipole", "--no-edge"], capture_output=True, text=True, timeout=600,
                          env=job_environment())
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "frames" / "multipole.png").is_file() and "[1/" in res.stderr

@@ -33,6 +33,12 @@ def test_tiny_render_job(tmp_path):
         assert (out / name).is_file()
     assert "ETA" in res.stderr
     assert "ΔE2000" in (out / "report.md").read_text()
+    # the shadow-edge anchor: a figure and a number per model, the render's noise floor beside it
+    assert (out / "edge.png").is_file() and "Shadow-edge anchor" in (out / "report.md").read_text()
+    edge = metrics["edge"]
+    assert set(edge["models"]) == {"brdf", "dipole", "multipole", "default"}
+    assert all(0 <= v < 2 for d in edge["models"].values() for v in d["max_difference"] + d["noise_fraction"])
+    assert edge["models"]["brdf"]["worst"] > 0.15 and edge["monte_carlo"]["photons"] >= 100_000
 
 
 @pytest.mark.slow
@@ -41,7 +47,7 @@ def test_deterministic_for_a_seed(tmp_path):
 
     for name in ("a", "b"):
         res = cli("render", "--preset", "fitzpatrick_iii", "--out", str(tmp_path / name), "--models", "multipole",
-                  "--resolution", "32", "24", "--samples", "2", "--seed", "3")
+                  "--resolution", "32", "24", "--samples", "2", "--seed", "3", "--no-edge")
         assert res.returncode == 0, res.stderr[-2000:]
     assert np.array_equal(_read(tmp_path / "a" / "multipole.exr"), _read(tmp_path / "b" / "multipole.exr"))
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .image_io import read_image as read_exr
+
 #: Slab size (scene units) and offset of the measurement axis from the mesh diagonal (blender.md §2.2 pitfall 1).
 SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET = 400.0, 100.0, (37.3, 11.1)
 
@@ -340,18 +342,6 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     cols = np.transpose(img, (2, 0, 1))  # (3, rows, columns)
     x = -half_width_mm + (np.arange(columns) + 0.5) * (2.0 * half_width_mm / columns)
     return x, cols.mean(axis=1), cols.std(axis=1, ddof=1) / math.sqrt(rows)
-
-
-def read_exr(path: str) -> np.ndarray:
-    """The pixels (height, width, channels) of an EXR (OpenImageIO), top row first."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        raise OSError(f"cannot read {path}: {oiio.geterror()}")
-    px = inp.read_image(format="float")
-    inp.close()
-    return np.asarray(px, dtype=float)
 
 
 def read_exr_mean(path: str) -> np.ndarray:

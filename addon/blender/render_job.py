@@ -5,7 +5,8 @@ Models (identical scene, lights, camera, samples and seed):
 1. ``brdf`` — no subsurface scattering: a diffuse surface with the same total reflectance;
 2. ``dipole`` — the stack replaced by one semi-infinite layer (σa, σs′ thickness-averaged over the top
    1 mm, :func:`addon.physics.layers.homogeneous_equivalent`), its dipole profile baked to Cycles;
-3. ``multipole`` — the product: the layered profile (the default model, ``transport``) baked to Cycles;
+3. ``multipole`` — the product's bake: the layered profile (the default model, ``transport``; ``--bake-model``)
+   baked to Cycles (the key keeps its historical name);
 4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, refractive
    outer boundary) with per-band coefficients;
 5. ``default`` — what a user gets by hand: Random Walk (Skin), Blender's default radius, same colour.
@@ -33,17 +34,21 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, check_output_dir
+from .image_io import read_image as _read
+from .image_io import write_png as _write_png
 
 MODELS = ("brdf", "dipole", "multipole", "reference", "default")
 LABELS = {
     "brdf": "(1) BRDF only",
     "dipole": "(2) dipole bake",
-    "multipole": "(3) multipole bake",
+    "multipole": "(3) product bake",
     "reference": "(4) layered volumes (reference)",
     "default": "(5) Random Walk (Skin), default radius",
 }
-QUALITY = {"draft": {"resolution": (320, 200), "samples": 32, "reference_samples": 64, "g": 0.0},
-           "final": {"resolution": (1280, 800), "samples": 256, "reference_samples": 1024, "g": None}}
+QUALITY = {"draft": {"resolution": (320, 200), "samples": 32, "reference_samples": 64, "g": 0.0,
+                     "edge_samples": 512, "edge_photons": 100_000},
+           "final": {"resolution": (1280, 800), "samples": 256, "reference_samples": 1024, "g": None,
+                     "edge_samples": 2048, "edge_photons": 1_000_000}}
 
 
 def check_seed(seed) -> int:
@@ -106,27 +111,6 @@ class Progress:
         if not self.quiet:
             print(f"[{self.done}/{self.total}] {what} — {el:.0f} s elapsed, ETA {eta:.0f} s", file=sys.stderr,
                   flush=True)
-
-
-def _read(path: Path) -> np.ndarray:
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise OSError(f"cannot read {path}: {oiio.geterror()}")
-    px = np.asarray(inp.read_image(format="float"), dtype=float)
-    inp.close()
-    return px
-
-
-def _write_png(path: Path, rgb: np.ndarray) -> None:
-    import OpenImageIO as oiio
-
-    h, w = rgb.shape[:2]
-    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, rgb.shape[2], "uint8"))
-    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, rgb.shape[2]), np.clip(rgb, 0, 1).astype(np.float32))
-    if not buf.write(str(path)):
-        raise OSError(f"cannot write {path}: {buf.geterror()}")
 
 
 #: Box blur (pixels) applied to both images inside the mask before ΔE, so Monte Carlo noise of a
@@ -221,9 +205,10 @@ def profile_plot(path: Path, targets: dict, title: str) -> None:
 def run(params, preset_name: str | None, out_dir, models, resolution=None, samples=None, seed: int = 0,
         quality: str = "draft", scene_file: str | None = None, object_name: str | None = None,
         working_space: str = "Linear Rec.709", quiet: bool = False, roughness: float = 0.4,
-        bake_model: str | None = None) -> dict:
+        bake_model: str | None = None, edge: bool = True) -> dict:
     """Render ``models`` for skin ``params`` into ``out_dir``; returns the metrics dictionary. ``roughness``: the
-    surface of every model; ``bake_model``: the profile model of the product's bake (default the best)."""
+    surface of every model; ``bake_model``: the profile model of the product's bake (default the best); ``edge``:
+    also the shadow-edge anchor (:mod:`.edge_anchor`) for the models it covers."""
     if quality not in QUALITY:
         raise InputError(f"unknown quality {quality!r}; choose draft or final", where="--quality")
     q = QUALITY[quality]
@@ -267,7 +252,16 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         if object_name not in bpy.data.objects:
             raise InputError(f"no object named {object_name!r} in {scene_file}", where="--object")
     t_start = time.time()
-    steps = Progress(len(models) + 2, quiet)
+    from .edge_anchor import EDGE_MODELS
+
+    import importlib.util
+
+    edge_models = [m for m in models if m in EDGE_MODELS] if edge else []
+    edge_skipped = None
+    if edge_models and importlib.util.find_spec("numba") is None:  # Blender's Python: no Monte Carlo reference
+        edge_models, edge_skipped = [], "the shadow-edge anchor needs the Monte Carlo reference (numba)"
+    steps = Progress(len(models) + 2 + bool(edge_models), quiet)
+    skin_params = params  # the preset's own physics (g included) for the edge anchor
     # One anisotropy for every model: the reference's (draft: the similarity equivalent g = 0, so the volume
     # walk stays affordable; final: the preset's own g). Bakes use it through the adding-doubling totals.
     g_ref = params.anisotropy if q["g"] is None else q["g"]
@@ -366,6 +360,17 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     contact_sheet(tiles, out / "contact_sheet.png")
     if targets:
         profile_plot(out / "profile.png", targets, f"{preset_name or 'skin'}: baked target profiles")
+    if edge_models:
+        from .edge_anchor import edge_metrics, edge_plot, run_edge
+
+        with stdout_to_stderr():
+            e = run_edge(skin_params, bands["wavelengths_nm"], edge_models, roughness, bake_model,
+                         q["edge_samples"], seed, q["edge_photons"], quiet=quiet)
+        metrics["edge"] = edge_metrics(e)
+        edge_plot(out / "edge.png", e, f"{preset_name or 'skin'}: exitance across a shadow edge")
+        steps.step("shadow-edge anchor")
+    elif edge_skipped:
+        metrics["edge"] = {"skipped": edge_skipped}
     metrics["total_s"] = round(time.time() - t_start, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     write_report(out, metrics, models)
@@ -389,6 +394,21 @@ def write_report(out: Path, metrics: dict, models: list[str]) -> None:
         lines.append(f"| {d['label']} | {mean} | {p95} | {d['render_s']:.1f} | {d['samples']} |")
     if (out / "profile.png").exists():
         lines += ["", "![profiles](profile.png)"]
+    if "models" in metrics.get("edge", {}):
+        e = metrics["edge"]
+        lines += ["", "## Shadow-edge anchor", "",
+                  f"A flat slab of the skin (at {', '.join(f'{w:g}' for w in e['wavelengths_nm'])} nm, its own g, air "
+                  f"above) lit over x > 0, seen across the edge ({e['pixel_mm']:g} mm pixels, {e['samples']} samples, "
+                  f"highlight subtracted), against the project's Monte Carlo ({e['monte_carlo']['photons']} photons, "
+                  "exact up to its noise). Max |difference| over log-spaced bins for "
+                  f"{e['window_mm'][0]:g} mm ≤ |x| ≤ {e['window_mm'][1]:g} mm, as a fraction of the lit level "
+                  f"(pass ≤ {100 * e['pass_fraction']:g} %), beside the noise floor of the render.", "",
+                  "![edge](edge.png)", "", "| model | max difference R/G/B | noise floor R/G/B | passes |",
+                  "|---|---|---|---|"]
+        for d in e["models"].values():
+            lines.append(f"| {d['label']} | " + " / ".join(f"{100 * v:.1f} %" for v in d["max_difference"]) + " | "
+                         + " / ".join(f"{100 * v:.1f} %" for v in d["noise_fraction"])
+                         + f" | {'yes' if d['passes'] else 'no'} |")
     lines += ["", f"Total time {metrics['total_s']} s. ΔE over {metrics.get('mask', {}).get('lit_skin_pixels', 0)} "
               "lit skin pixels after one common exposure scale and a 5-px masked box blur of both images."]
     (out / "report.md").write_text("\n".join(lines) + "\n")

@@ -134,7 +134,6 @@ def assign(material, objects=None) -> None:
 
 def diffuse_material(name: str, rgb, roughness: float):
     """(1) BRDF only: a Principled surface with no subsurface and the same total diffuse reflectance."""
-    bpy = _bpy()
     mat = new_material(name)
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
@@ -143,12 +142,15 @@ def diffuse_material(name: str, rgb, roughness: float):
     return mat
 
 
-def default_skin_material(name: str, rgb, roughness: float):
-    """(5) What a user gets by hand: Random Walk (Skin) with Blender's default radius and scale."""
-    bpy = _bpy()
+def default_skin_material(name: str, rgb, roughness: float, ior: float = 1.4, unit_factor: float = 1.0):
+    """(5) What a user gets by hand: Random Walk (Skin) with Blender's default radius and scale (the skin's IOR, so
+    its specular layer is every model's). ``unit_factor``: scene units of the comparison scene per unit of this one
+    (the same default material, at the comparison scene's size)."""
     mat = new_material(name)
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.subsurface_method = "RANDOM_WALK_SKIN"
+    bsdf.inputs["IOR"].default_value = ior
+    bsdf.inputs["Subsurface Scale"].default_value *= unit_factor
     bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
     bsdf.inputs["Subsurface Weight"].default_value = 1.0
     bsdf.inputs["Roughness"].default_value = roughness
