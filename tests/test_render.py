@@ -3,6 +3,8 @@
 import json
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,6 +41,13 @@ def test_tiny_render_job(tmp_path):
     assert set(edge["models"]) == {"brdf", "dipole", "multipole", "default"}
     assert all(0 <= v < 2 for d in edge["models"].values() for v in d["max_difference"] + d["noise_fraction"])
     assert edge["models"]["brdf"]["worst"] > 0.15 and edge["monte_carlo"]["photons"] >= 100_000
+    # the reference's own noise beside every dE, region means, and the ranking they support
+    assert (out / "reference_half_a.exr").is_file() and (out / "reference_half_b.exr").is_file()
+    assert metrics["noise_floor"]["delta_e_mean"] >= 0
+    assert set(metrics["regions"]) == {"lit skin", "terminator", "backlit ear"}
+    assert "shadow edge" in metrics["ranking"] and metrics["reference_anisotropy"] == pytest.approx(0.8)
+    for model in ("brdf", "multipole", "default"):
+        assert set(metrics["models"][model]["regions"]) == set(metrics["regions"])
 
 
 @pytest.mark.slow
@@ -75,3 +84,56 @@ def test_unknown_object_in_scene(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     res = cli("render", "--scene", str(path), "--object", "Nobody", "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "no object named 'Nobody'" in res.stderr
+
+
+@pytest.mark.slow
+def test_reference_volumes_behind_a_dielectric_match_the_monte_carlo():
+    """The comparison's path-traced reference construction (render_scene.layered_reference: an epidermis shell over
+    an inset dermis, the object itself a Glass boundary of the skin's index, the preset's g = 0.8) on a flat slab
+    under a uniform white world, seen along the normal: by reciprocity its pixel is the normal-incidence albedo,
+    the surface's Fresnel reflection plus the diffuse reflectance of the project's Monte Carlo (same three media,
+    air above). Within 3 % per channel. Two faults this found: Cycles' Filter Glossy (default 1) roughened the glass
+    after a volume bounce (27 % dark), and a shell with two shaders (glass outside, transparent inside) broke the
+    volume stack (7–11 % dark)."""
+    bpy = pytest.importorskip("bpy")
+    pytest.importorskip("numba")
+    import bmesh
+    from multilayer_skin.addon.blender import cycles_harness as H
+    from multilayer_skin.addon.blender import render_scene as S
+    from multilayer_skin.addon.blender.edge_anchor import rgb_stack
+    from multilayer_skin.addon.physics.montecarlo import simulate_stack
+    from multilayer_skin.addon.skin.presets import load_library
+
+    skin = load_library("/nonexistent").get("fitzpatrick_iii").skin
+    stack = rgb_stack(skin, [614.0, 564.0, 449.0])
+    mc = simulate_stack(stack, 60_000, np.array([0.0, 1.0]))
+    want = mc.R_total * (1 - mc.R_specular) + mc.R_specular
+    sc = H.reset_scene(256, 1)
+    sc.world = H.uniform_world("white", (1.0, 1.0, 1.0))
+    sc.render.resolution_x = sc.render.resolution_y = 8
+    slab = H._box("slab", 400.0, 100.0, H.AXIS_OFFSET)
+    bm = bmesh.new()
+    bm.from_mesh(slab.data)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=3, use_grid_fill=True)  # vertex normals along z on top
+    bm.to_mesh(slab.data)
+    bm.free()
+
+    def layer(lay):
+        return {"sigma_a": lay.sigma_a.tolist(), "sigma_s": (lay.sigma_s_reduced / (1 - lay.g)).tolist()}
+
+    S.layered_reference(layer(stack.layers[0]), layer(stack.layers[1]), skin.epidermis_mm, skin.anisotropy, [slab],
+                        1.0, eta=skin.eta, roughness=0.0)
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type, cam_data.ortho_scale = "ORTHO", 1.0
+    cam = bpy.data.objects.new("cam", cam_data)
+    cam.location = (0, 0, 50)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    got = []
+    for seed in (1, 2):
+        sc.cycles.seed = seed
+        sc.render.filepath = str(Path(tempfile.mkdtemp()) / "slab.exr")
+        bpy.ops.render.render(write_still=True)
+        got.append(H.read_exr_mean(sc.render.filepath))
+    got = np.mean(got, axis=0)
+    assert got == pytest.approx(want, rel=0.03), (got, want)

@@ -30,7 +30,7 @@ def _bpy():
 
 
 def reset_scene(samples: int = 4096, seed: int = 0):
-    """Empty scene set up for measurements: Cycles CPU, no denoise/adaptive/clamps, box filter."""
+    """Empty scene set up for measurements: Cycles CPU, no denoise/adaptive/clamps/glossy filter, box filter."""
     bpy = _bpy()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
@@ -47,6 +47,8 @@ def reset_scene(samples: int = 4096, seed: int = 0):
     cy.pixel_filter_type = "BOX"
     cy.filter_width = 1.0
     cy.max_bounces = 4
+    cy.blur_glossy = 0.0  # "Filter Glossy" (default 1) roughens a glass boundary after a volume bounce: the glass
+    # reference then lost 27 % of its light; unbiased here
     sc.view_settings.view_transform = "Standard"
     sc.render.image_settings.file_format = "OPEN_EXR"
     sc.render.image_settings.color_depth = "32"

@@ -28,3 +28,14 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
     buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, rgb.shape[2]), np.clip(rgb, 0, 1).astype(np.float32))
     if not buf.write(str(path)):
         raise OSError(f"cannot write {path}: {buf.geterror()}")
+
+
+def write_exr(path: Path, pixels: np.ndarray) -> None:
+    """A 32-bit float EXR of ``pixels`` (height, width, C)."""
+    import OpenImageIO as oiio
+
+    h, w, c = pixels.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, "float"))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), np.ascontiguousarray(pixels, dtype=np.float32))
+    if not buf.write(str(path)):
+        raise OSError(f"cannot write {path}: {buf.geterror()}")

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import InputError, check_output_dir
 from .image_io import read_image as _read
+from .image_io import write_exr
 from .image_io import write_png as _write_png
 
 MODELS = ("brdf", "dipole", "multipole", "reference", "default")
@@ -45,9 +46,13 @@ LABELS = {
     "reference": "(4) layered volumes (reference)",
     "default": "(5) Random Walk (Skin), default radius",
 }
-QUALITY = {"draft": {"resolution": (320, 200), "samples": 32, "reference_samples": 64, "g": 0.0,
+#: Quality changes resolution and samples only: every quality renders the preset's own physics (its g, its index
+#: with a dielectric surface, the same specular layer on every model).
+#: The draft fits 2 minutes on 2 cores: the reference's g = 0.8 walks behind a dielectric cost ~2 s per 1000 pixels
+#: at 64 samples here.
+QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 64,
                      "edge_samples": 512, "edge_photons": 100_000},
-           "final": {"resolution": (1280, 800), "samples": 256, "reference_samples": 1024, "g": None,
+           "final": {"resolution": (640, 400), "samples": 128, "reference_samples": 256,
                      "edge_samples": 2048, "edge_photons": 1_000_000}}
 
 
@@ -113,6 +118,32 @@ class Progress:
                   flush=True)
 
 
+def _save_frame(sc, exr: Path, png: Path | None) -> None:
+    """Render the scene; write the scene-linear EXR and (optionally) the view-transformed PNG."""
+    import bpy
+
+    bpy.ops.render.render(write_still=False)
+    img = bpy.data.images["Render Result"]
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    sc.render.image_settings.color_depth = "32"
+    img.save_render(str(exr), scene=sc)
+    if png is not None:
+        sc.render.image_settings.file_format = "PNG"
+        sc.render.image_settings.color_depth = "8"
+        img.save_render(str(png), scene=sc)
+
+
+def _save_png_of(sc, exr: Path, png: Path) -> None:
+    """The PNG of a scene-linear EXR through the scene's view transform (as a render would be saved)."""
+    import bpy
+
+    img = bpy.data.images.load(str(exr))
+    sc.render.image_settings.file_format = "PNG"
+    sc.render.image_settings.color_depth = "8"
+    img.save_render(str(png), scene=sc)
+    bpy.data.images.remove(img)
+
+
 #: Box blur (pixels) applied to both images inside the mask before ΔE, so Monte Carlo noise of a
 #: low-sample reference does not dominate the colour difference.
 BLUR_PX = 5
@@ -140,6 +171,63 @@ def delta_e_map(img: np.ndarray, ref: np.ndarray, mask: np.ndarray, scale: float
     return out
 
 
+def sheet_footer(metrics: dict, models: list[str]) -> list[str]:
+    """The contact sheet's text: the reference's noise floor, each model's region dE2000, the edge anchor."""
+    lines = []
+    nf = metrics.get("noise_floor", {})
+    if nf.get("delta_e_mean") is not None:
+        lines.append(f"reference noise floor: per-pixel dE2000 mean {nf['delta_e_mean']:.2f} (p95 {nf['delta_e_p95']:.2f}); "
+                     "region means: " + ", ".join(f"{k} {v['noise_floor']:.2f}" for k, v in
+                                                   metrics.get("regions", {}).items()
+                                                   if v.get("noise_floor") is not None))
+    edge = metrics.get("edge", {}).get("models", {})
+    for m in models:
+        d = metrics["models"].get(m, {})
+        parts = [f"{k} {v:.2f}" for k, v in d.get("regions", {}).items() if v is not None]
+        if m in edge:
+            parts.append(f"shadow edge {100 * edge[m]['worst']:.1f} % of lit")
+        if parts:
+            lines.append(f"{LABELS[m]}: region dE2000 " + ", ".join(parts))
+    return lines
+
+
+def region_delta_e(img: np.ndarray, ref: np.ndarray, mask: np.ndarray, scale: float, working_space: str):
+    """ΔE2000 between the mean colours of a region (where per-pixel noise averages out); None if it is empty."""
+    from ..skin.colour_pipeline import delta_e2000
+
+    if not mask.any():
+        return None
+    a = np.clip(img[..., :3][mask].mean(axis=0) * scale, 0, None)
+    b = np.clip(ref[..., :3][mask].mean(axis=0) * scale, 0, None)
+    return float(delta_e2000(a, b, working_space))
+
+
+def rank_models(metrics: dict) -> dict:
+    """Does the product's bake beat BRDF only and the default Random Walk (Skin) by 2× where subsurface light shows
+    (issue #14: the terminator band and the shadow edge; also lit skin and the backlit ear), and by more than twice
+    the noise floor (region ΔE2000 of the frames; the edge anchor's max difference, fractions of the lit level)?"""
+    out = {}
+    models = metrics["models"]
+    for region in ("terminator", "shadow edge", "lit skin", "backlit ear"):
+        if region == "shadow edge":
+            edge = metrics.get("edge", {}).get("models", {})
+            err = {m: edge[m]["worst"] for m in ("multipole", "brdf", "default") if m in edge}
+            floor = max((max(edge[m]["noise_fraction"]) for m in err), default=None)
+        else:
+            err = {m: models[m].get("regions", {}).get(region) for m in ("multipole", "brdf", "default")
+                   if m in models}
+            err = {m: v for m, v in err.items() if v is not None}
+            floor = metrics.get("regions", {}).get(region, {}).get("noise_floor")
+        if "multipole" not in err or len(err) < 2:
+            continue
+        others = {m: v for m, v in err.items() if m != "multipole"}
+        out[region] = {"product": err["multipole"], **others, "noise_floor": floor,
+                       "product_at_most_half": all(err["multipole"] <= 0.5 * v for v in others.values()),
+                       "margin_above_noise": floor is not None and all(v - err["multipole"] > 2 * floor
+                                                                       for v in others.values())}
+    return out
+
+
 def false_colour(de: np.ndarray, mask: np.ndarray, vmax: float = 10.0) -> np.ndarray:
     """ΔE → inferno-like colours (OpenImageIO's colour map), black outside the mask."""
     import OpenImageIO as oiio
@@ -153,22 +241,48 @@ def false_colour(de: np.ndarray, mask: np.ndarray, vmax: float = 10.0) -> np.nda
     return rgb
 
 
-def contact_sheet(tiles: list[tuple[str, Path]], out: Path, cols: int = 3) -> None:
-    """Labelled grid of PNGs (OpenImageIO paste + render_text)."""
+def contact_sheet(tiles: list[tuple[str, Path]], out: Path, cols: int = 3, footer: list[str] | None = None,
+                  vmax: float = 10.0) -> None:
+    """Labelled grid of PNGs (OpenImageIO paste + render_text), then a colour bar of the dE maps (0 to ``vmax``) and
+    the ``footer`` lines (the noise floor). Labels are ASCII: the default font has no Greek letters."""
     import OpenImageIO as oiio
 
     bufs = [(label, oiio.ImageBuf(str(p))) for label, p in tiles]
+    w0 = max(b.spec().width for _, b in bufs)
+    f = max(1, math.ceil(320 / w0))  # small (draft) frames are enlarged so labels and text fit
+    if f > 1:
+        bufs = [(label, oiio.ImageBufAlgo.resize(b, "box", roi=oiio.ROI(0, b.spec().width * f, 0,
+                                                                        b.spec().height * f, 0, 1, 0, 3)))
+                for label, b in bufs]
     w = max(b.spec().width for _, b in bufs)
     h = max(b.spec().height for _, b in bufs)
-    pad = 26
+    pad, line = 22, 16
     rows = math.ceil(len(bufs) / cols)
-    sheet = oiio.ImageBuf(oiio.ImageSpec(cols * w, rows * (h + pad), 3, "uint8"))
+    footer = footer or []
+    bar_h = 46
+    width = max(cols * w, 480)
+    height = rows * (h + pad) + bar_h + line * len(footer) + 8
+    sheet = oiio.ImageBuf(oiio.ImageSpec(width, height, 3, "uint8"))
     oiio.ImageBufAlgo.fill(sheet, [0.08, 0.08, 0.08])
     for i, (label, b) in enumerate(bufs):
         x, y = (i % cols) * w, (i // cols) * (h + pad)
         rgb = oiio.ImageBufAlgo.channels(b, (0, 1, 2))
         oiio.ImageBufAlgo.paste(sheet, x, y + pad, 0, 0, rgb)
-        oiio.ImageBufAlgo.render_text(sheet, x + 6, y + 19, label, 15, "", [1, 1, 1])
+        oiio.ImageBufAlgo.render_text(sheet, x + 4, y + 16, label, 13, "", [1, 1, 1])
+    y0 = rows * (h + pad) + 6
+    bar_w = width - 120
+    ramp = np.tile(np.linspace(0.0, vmax, bar_w), (12, 1))
+    bar = false_colour(ramp, np.ones(ramp.shape, bool), vmax)
+    bar_buf = oiio.ImageBuf(oiio.ImageSpec(bar_w, 12, 3, "float"))
+    bar_buf.set_pixels(oiio.ROI(0, bar_w, 0, 12, 0, 1, 0, 3), bar.astype(np.float32))
+    oiio.ImageBufAlgo.paste(sheet, 60, y0 + 14, 0, 0, bar_buf)
+    oiio.ImageBufAlgo.render_text(sheet, 4, y0 + 10, "dE2000 maps:", 12, "", [1, 1, 1])
+    for k in range(int(vmax) // 2 + 1):
+        v = 2.0 * k
+        oiio.ImageBufAlgo.render_text(sheet, 60 + int(v / vmax * (bar_w - 1)) - 4, y0 + 40, f"{v:g}", 12, "",
+                                      [1, 1, 1])
+    for j, text in enumerate(footer):
+        oiio.ImageBufAlgo.render_text(sheet, 4, y0 + bar_h + 8 + j * line, text, 13, "", [0.9, 0.9, 0.9])
     if not sheet.write(str(out)):
         raise OSError(f"cannot write {out}: {sheet.geterror()}")
 
@@ -262,14 +376,11 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         edge_models, edge_skipped = [], "the shadow-edge anchor needs the Monte Carlo reference (numba)"
     steps = Progress(len(models) + 2 + bool(edge_models), quiet)
     skin_params = params  # the preset's own physics (g included) for the edge anchor
-    # One anisotropy for every model: the reference's (draft: the similarity equivalent g = 0, so the volume
-    # walk stays affordable; final: the preset's own g). Bakes use it through the adding-doubling totals.
-    g_ref = params.anisotropy if q["g"] is None else q["g"]
-    params = params.replace(anisotropy=g_ref)
+    g_ref = params.anisotropy  # the preset's own, for the reference and the bakes alike
     settings = ColourSettings(working_space=working_space)
     lam = settings.wavelengths()
-    # index-matched surface for every model, like the path-traced reference (render_scene.layered_reference)
-    spectral = skin_stack(params, lam, outside_eta=params.eta)
+    # air above a dielectric skin surface for every model, like the path-traced reference
+    spectral = skin_stack(params, lam)
     bake_model = bake_model or BEST_MODEL
     r_lam = total_reflectance(spectral, bake_model)
     rgb_total = weights_for(lam, settings) @ r_lam
@@ -305,14 +416,13 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
         mmpu = S.MM_PER_UNIT if scene_file is None else 1000.0 * sc.unit_settings.scale_length
         mat = None
         if model == "brdf":
-            mat = S.diffuse_material("BRDF", rgb_total, roughness)
+            mat = S.diffuse_material("BRDF", rgb_total, roughness, params.eta)
         elif model == "default":
-            mat = S.default_skin_material("Default skin", rgb_total, roughness)
+            mat = S.default_skin_material("Default skin", rgb_total, roughness, params.eta)
         elif model in ("multipole", "dipole"):
             mat = S.baked_material(LABELS[model], bakes[model], roughness, mmpu)
         if mat is not None:
-            S.without_specular(mat)  # the comparison isolates subsurface transport (see the module docstring)
-            S.assign(mat, objs)
+            S.assign(mat, objs)  # every model keeps its specular layer: the skin's surface, the same for all
         elif model == "reference":
             n_samples = max(samples, q["reference_samples"])
             sc.cycles.samples = n_samples
@@ -320,57 +430,81 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             S.layered_reference(
                 {"sigma_a": e["sigma_a"], "sigma_s": np.array(e["sigma_s_reduced"]) / (1 - g_ref)},
                 {"sigma_a": d["sigma_a"], "sigma_s": np.array(d["sigma_s_reduced"]) / (1 - g_ref)},
-                params.epidermis_mm, g_ref, objs, mmpu)
+                params.epidermis_mm, g_ref, objs, mmpu, eta=params.eta, roughness=roughness)
         exr, png = out / f"{model}.exr", out / f"{model}.png"
         with stdout_to_stderr():
-            bpy.ops.render.render(write_still=False)
-            img = bpy.data.images["Render Result"]
-            sc.render.image_settings.file_format = "OPEN_EXR"
-            sc.render.image_settings.color_depth = "32"
-            img.save_render(str(exr), scene=sc)
-            sc.render.image_settings.file_format = "PNG"
-            sc.render.image_settings.color_depth = "8"
-            img.save_render(str(png), scene=sc)
+            if model == "reference":  # two halves with their own seeds: their spread is the reference's noise
+                halves = []
+                for k, half in enumerate(("a", "b")):
+                    sc.cycles.samples, sc.cycles.seed = max(1, n_samples // 2), seed + 1 + k
+                    halves.append(out / f"reference_half_{half}.exr")
+                    _save_frame(sc, halves[-1], None)
+                write_exr(exr, 0.5 * (_read(halves[0]) + _read(halves[1])))
+                _save_png_of(sc, exr, png)
+            else:
+                _save_frame(sc, exr, png)
         paths[model] = (exr, png)
         metrics["models"][model] = {"label": LABELS[model], "render_s": round(time.time() - t0, 2),
                                     "samples": n_samples, "exr": exr.name, "png": png.name}
         steps.step(f"rendered {LABELS[model]}")
-    # metrics against the reference
+    # metrics against the reference, each beside the reference's own noise floor
     if "reference" in paths:
         ref = _read(paths["reference"][0])
+        half_a, half_b = _read(out / "reference_half_a.exr"), _read(out / "reference_half_b.exr")
         lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
         alpha = ref[..., 3] if ref.shape[2] > 3 else np.ones(lum.shape)
         covered = alpha > 0.99
         lit = covered & (lum > 0.05 * np.percentile(lum[covered], 99)) if covered.any() else covered
         scale = 1.0 / max(np.percentile(lum[lit], 99), 1e-6) if lit.any() else 1.0
+        floor_map = 0.5 * delta_e_map(half_a, half_b, lit, scale, working_space)
         metrics["mask"] = {"lit_skin_pixels": int(lit.sum()), "exposure_scale": float(scale),
                            "rule": "alpha > 0.99 and luminance > 5 % of the reference's 99th percentile",
                            "blur_px": BLUR_PX}
+        metrics["noise_floor"] = {
+            "delta_e_mean": float(floor_map[lit].mean()) if lit.any() else None,
+            "delta_e_p95": float(np.percentile(floor_map[lit], 95)) if lit.any() else None,
+            "rule": "half the ΔE2000 between the reference's two half-sample renders (seeds seed+1, seed+2): the "
+                    "expected error of their mean, the reference"}
+        regions = {}
+        if scene_file is None:
+            with stdout_to_stderr():
+                masks = S.region_masks(resolution, seed)
+            regions = {"lit skin": masks["lit"] & lit, "terminator": masks["terminator"] & covered,
+                       "backlit ear": masks["ear"] & covered}
+            metrics["regions"] = {name: {"pixels": int(m.sum())} for name, m in regions.items()}
+            for name, m in regions.items():
+                metrics["regions"][name]["noise_floor"] = region_delta_e(half_a, half_b, m, scale,
+                                                                          working_space) / 2
         for model, (exr, _) in paths.items():
             if model == "reference":
                 continue
-            de = delta_e_map(_read(exr), ref, lit, scale, working_space)
+            img = _read(exr)
+            de = delta_e_map(img, ref, lit, scale, working_space)
             vals = de[lit]
-            metrics["models"][model]["delta_e_mean"] = float(vals.mean()) if vals.size else None
-            metrics["models"][model]["delta_e_p95"] = float(np.percentile(vals, 95)) if vals.size else None
+            d = metrics["models"][model]
+            d["delta_e_mean"] = float(vals.mean()) if vals.size else None
+            d["delta_e_p95"] = float(np.percentile(vals, 95)) if vals.size else None
+            d["regions"] = {name: region_delta_e(img, ref, m, scale, working_space) for name, m in regions.items()}
             _write_png(out / f"diff_{model}.png", false_colour(de, lit))
-    tiles = [(LABELS[m], paths[m][1]) for m in models]
-    tiles += [(f"ΔE2000 {m} vs reference (0–10)", out / f"diff_{m}.png") for m in models
-              if (out / f"diff_{m}.png").exists()]
-    contact_sheet(tiles, out / "contact_sheet.png")
     if targets:
         profile_plot(out / "profile.png", targets, f"{preset_name or 'skin'}: baked target profiles")
     if edge_models:
         from .edge_anchor import edge_metrics, edge_plot, run_edge
 
         with stdout_to_stderr():
-            e = run_edge(skin_params, bands["wavelengths_nm"], edge_models, roughness, bake_model,
+            e = run_edge(params, bands["wavelengths_nm"], edge_models, roughness, bake_model,
                          q["edge_samples"], seed, q["edge_photons"], quiet=quiet)
         metrics["edge"] = edge_metrics(e)
         edge_plot(out / "edge.png", e, f"{preset_name or 'skin'}: exitance across a shadow edge")
         steps.step("shadow-edge anchor")
     elif edge_skipped:
         metrics["edge"] = {"skipped": edge_skipped}
+    if "reference" in paths or "models" in metrics.get("edge", {}):
+        metrics["ranking"] = rank_models(metrics)
+    tiles = [(LABELS[m], paths[m][1]) for m in models]
+    tiles += [(f"dE2000 {LABELS[m].split(' ', 1)[0]} vs (4)", out / f"diff_{m}.png") for m in models
+              if (out / f"diff_{m}.png").exists()]
+    contact_sheet(tiles, out / "contact_sheet.png", footer=sheet_footer(metrics, models))
     metrics["total_s"] = round(time.time() - t_start, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     write_report(out, metrics, models)

@@ -16,8 +16,13 @@ from .cycles_harness import new_material
 #: The head is 2 units ≈ 200 mm across.
 MM_PER_UNIT = 100.0
 SKIN_OBJECTS = ("Head", "Ear", "Swatch")
-#: Volume (and total) bounce limit of the path-traced reference.
-VOLUME_BOUNCES = 512
+#: The fill: a uniform world (linear RGB), and the key light's size (units).
+WORLD_RGB, KEY_SIZE, RIM_SIZE = (0.09, 0.09, 0.1), 4.0, 3.0
+#: Volume (and total) bounce limit of the path-traced reference (Blender's maximum).
+VOLUME_BOUNCES = 1024
+#: Gap between the epidermis shell's inner face and the dermis below, as a fraction of the epidermis thickness
+#: (index-matched, so light only flies across it), kept well above single-precision ray offsets.
+INTERFACE_GAP = 0.02
 
 
 def _bpy():
@@ -43,7 +48,7 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     sc.render.film_transparent = True
     sc.unit_settings.scale_length = MM_PER_UNIT / 1000.0
     sc.view_settings.view_transform = "AgX"
-    sc.world = uniform_world("ambient", (0.02, 0.02, 0.025))
+    sc.world = uniform_world("ambient", WORLD_RGB)
     # head: Suzanne + subdivision
     mesh = bpy.data.meshes.new("HeadMesh")
     import bmesh
@@ -92,7 +97,9 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     cam.rotation_euler = (math.radians(90), 0, 0)
     sc.collection.objects.link(cam)
     sc.camera = cam
-    # lights: key (front-left area), rim behind the ear, fill
+    # lights: a large key (front-left), a rim behind the ear and a bright world as the fill. The reference's
+    # dielectric surface blocks next-event estimation from inside the skin, so its walks must find the lights by
+    # chance: large lights and a bright world are what they find (issue #14).
     def area(name, loc, rot, power, size):
         data = bpy.data.lights.new(name, "AREA")
         data.energy = power
@@ -103,10 +110,50 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
         sc.collection.objects.link(obj)
         return obj
 
-    area("Key", (-3.0, -3.5, 2.5), (55, 0, -40), 600.0, 2.0)
-    area("Rim", (1.0, 2.2, 0.2), (-90, 0, 0), 250.0, 0.5)
-    area("Fill", (3.0, -3.0, 0.5), (80, 0, 45), 60.0, 3.0)
+    area("Key", (-3.0, -3.5, 2.5), (55, 0, -40), 700.0, KEY_SIZE)
+    area("Rim", (1.0, 2.2, 0.2), (-90, 0, 0), 300.0, RIM_SIZE)
     return sc
+
+
+def region_masks(resolution, seed: int = 0) -> dict:
+    """Pixel masks (H, W) of the default scene's regions: ``head``, ``ear``, ``swatch`` (an object-colour render),
+    and on the head, ``lit`` (key-light shading above half its 99th percentile) and ``terminator`` (3–30 %): the
+    band where the shadow side begins, where subsurface light shows most. Renders two cheap frames."""
+    bpy = _bpy()
+    import os
+    import tempfile
+
+    from .cycles_harness import empty_material, uniform_world
+    from .image_io import read_image
+
+    def frame(sc, name):
+        path = os.path.join(tempfile.mkdtemp(prefix="mls_mask_"), name + ".exr")
+        sc.render.filepath = path
+        sc.render.image_settings.file_format = "OPEN_EXR"
+        sc.render.image_settings.color_depth = "32"
+        bpy.ops.render.render(write_still=True)
+        return read_image(path)
+
+    sc = build_scene(resolution, 4, seed)
+    sc.cycles.pixel_filter_type = "BOX"
+    sc.world = uniform_world("black", (0.0, 0.0, 0.0))
+    for name, rgb in zip(SKIN_OBJECTS, ((1, 0, 0), (0, 1, 0), (0, 0, 1))):
+        mat, out = empty_material("id " + name)
+        em = mat.node_tree.nodes.new("ShaderNodeEmission")
+        em.inputs["Color"].default_value = (*rgb, 1.0)
+        mat.node_tree.links.new(em.outputs[0], out.inputs["Surface"])
+        assign(mat, [bpy.data.objects[name]])
+    ids = frame(sc, "ids")[..., :3]
+    white = new_material("white")
+    white.node_tree.nodes.get("Principled BSDF").inputs["Specular IOR Level"].default_value = 0.0
+    assign(white)
+    bpy.data.objects["Rim"].hide_render = True
+    sc.cycles.samples = 16
+    shade = frame(sc, "key")[..., :3].mean(axis=2)
+    head, ear, swatch = (ids[..., c] > 0.9 for c in range(3))
+    p99 = float(np.percentile(shade[head], 99)) if head.any() else 1.0
+    return {"head": head, "ear": ear, "swatch": swatch, "lit": head & (shade > 0.5 * p99),
+            "terminator": head & (shade > 0.03 * p99) & (shade < 0.3 * p99)}
 
 
 def skin_objects():
@@ -132,13 +179,13 @@ def assign(material, objects=None) -> None:
         obj.data.materials.append(material)
 
 
-def diffuse_material(name: str, rgb, roughness: float):
+def diffuse_material(name: str, rgb, roughness: float, ior: float = 1.4):
     """(1) BRDF only: a Principled surface with no subsurface and the same total diffuse reflectance."""
     mat = new_material(name)
     bsdf = mat.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (*[float(x) for x in rgb], 1.0)
     bsdf.inputs["Roughness"].default_value = roughness
-    bsdf.inputs["IOR"].default_value = 1.4
+    bsdf.inputs["IOR"].default_value = ior
     return mat
 
 
@@ -169,7 +216,7 @@ def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: fl
 
 
 def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: float | None = None):
-    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) behind an index-matched (transparent) surface."""
+    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) behind a transparent (index-matched) surface."""
     from .cycles_harness import empty_material
 
     mat, out = empty_material(name)
@@ -189,19 +236,22 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: f
     nt.links.new(absn.outputs[0], add.inputs[0])
     nt.links.new(sca.outputs[0], add.inputs[1])
     nt.links.new(add.outputs[0], out.inputs["Volume"])
-    surf = nt.nodes.new("ShaderNodeBsdfTransparent")  # index-matched boundary (see layered_reference)
+    surf = nt.nodes.new("ShaderNodeBsdfTransparent")
     nt.links.new(surf.outputs[0], out.inputs["Surface"])
     return mat
 
 
 def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, objects=None,
-                      mm_per_unit: float | None = None) -> None:
+                      mm_per_unit: float | None = None, eta: float | None = None, roughness: float = 0.4) -> None:
     """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness over a dermis
-    volume, path traced in Cycles with 512 bounces. The surface is index-matched (transparent): a refractive
-    Glass boundary blocks next-event estimation from inside the volume, and a Fresnel-weighted transparent
-    boundary was measured wrong (2× the adding-doubling total on a flat slab), while the index-matched volume
-    reproduces adding-doubling at n = 1 to ~4 %. The comparison therefore isolates subsurface transport: every
-    model is baked for an index-matched surface and rendered without a specular layer (render_job).
+    volume (separate objects, transparent faces, one shader each), path traced in Cycles (:data:`VOLUME_BOUNCES`
+    bounces) with anisotropy ``g``.
+
+    ``eta`` a number: the object itself becomes the skin's dielectric surface (Glass BSDF of index ``eta`` and
+    ``roughness``, no volume) just above the layers: Fresnel in and out, total internal reflection, and the
+    specular reflection of the other models. It blocks next-event estimation from inside, so only large lights and
+    a bright world reach the walk (:func:`build_scene`). ``eta`` None: index-matched (the object is hidden).
+    Measured on flat slabs against the project's Monte Carlo (tests/test_render.py).
 
     ``epi``/``derm``: {"sigma_a": rgb, "sigma_s": rgb} in 1/mm (per band).
     """
@@ -209,29 +259,57 @@ def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, obje
     cy = bpy.context.scene.cycles
     # Cycles caps *all* bounces at max_bounces: the walk in a high-albedo dermis needs hundreds of events.
     cy.max_bounces = cy.volume_bounces = VOLUME_BOUNCES
-    cy.transparent_max_bounces = 64
+    cy.transmission_bounces = cy.glossy_bounces = VOLUME_BOUNCES
+    # every crossing of the index-matched interface is a transparent bounce, and a walk near it crosses it often
+    cy.transparent_max_bounces = VOLUME_BOUNCES
     scale = mm_per_unit or MM_PER_UNIT
     d_units = thickness_mm / scale
+    gap = INTERFACE_GAP * d_units
     epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, scale)
     derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, scale)
+    boundary = None if eta is None else _glass_material("Reference surface", eta, roughness)
     for obj in list(objects or skin_objects()):
-        obj.data.materials.clear()
-        obj.data.materials.append(epi_mat)
-        shell = obj.modifiers.new("EpidermisShell", "SOLIDIFY")
-        shell.thickness = d_units
+        # the layers are separate objects, each with one shader: a shell whose faces carry two shaders (glass outside,
+        # transparent inside) broke Cycles' volume stack (a flat slab rendered 7–11 % dark)
+        epidermis = _inset_copy(obj, gap if boundary is not None else 0.0, " epidermis")
+        epidermis.data.materials.append(epi_mat)
+        shell = epidermis.modifiers.new("EpidermisShell", "SOLIDIFY")
+        shell.thickness = d_units - (gap if boundary is not None else 0.0)
         shell.offset = -1.0
         shell.use_even_offset = True
         shell.use_quality_normals = True
-        inner = obj.copy()
-        inner.data = obj.data.copy()
-        inner.name = obj.name + " dermis"
-        for m in list(inner.modifiers):
-            if m.type == "SOLIDIFY":
-                inner.modifiers.remove(m)
+        dermis = _inset_copy(obj, d_units + gap, " dermis")
+        dermis.data.materials.append(derm_mat)
+        obj.data.materials.clear()
+        if boundary is not None:  # the skin's surface itself: a dielectric over the layers (no volume of its own)
+            obj.data.materials.append(boundary)
+        else:
+            obj.hide_render = True
+
+
+def _inset_copy(obj, depth: float, suffix: str):
+    """A linked-into-the-scene copy of ``obj`` moved ``depth`` (units) inward along its vertex normals, no materials."""
+    bpy = _bpy()
+    inner = obj.copy()
+    inner.data = obj.data.copy()
+    inner.name = obj.name + suffix
+    inner.data.materials.clear()
+    if depth > 0:
         disp = inner.modifiers.new("Inset", "DISPLACE")
         disp.direction = "NORMAL"
         disp.mid_level = 0.0
-        disp.strength = -(d_units * 1.001)
-        inner.data.materials.clear()
-        inner.data.materials.append(derm_mat)
-        bpy.context.scene.collection.objects.link(inner)
+        disp.strength = -depth  # after the object's own modifiers (subdivision): along the smooth normals
+    bpy.context.scene.collection.objects.link(inner)
+    return inner
+
+
+def _glass_material(name: str, eta: float, roughness: float):
+    """A dielectric boundary (Glass BSDF) without a volume."""
+    from .cycles_harness import empty_material
+
+    mat, out = empty_material(name)
+    glass = mat.node_tree.nodes.new("ShaderNodeBsdfGlass")
+    glass.inputs["IOR"].default_value = float(eta)
+    glass.inputs["Roughness"].default_value = float(roughness)
+    mat.node_tree.links.new(glass.outputs[0], out.inputs["Surface"])
+    return mat
