@@ -38,14 +38,9 @@ def accuracy() -> str:
 
 
 def render(preset: str) -> str:
-    m = json.loads((DOCS / f"render_{preset}" / "metrics.json").read_text())
-    out = ["| model | ΔE2000 mean | ΔE2000 p95 | render time (s) | samples |", "|---|---|---|---|---|"]
-    for name, d in m["models"].items():
-        mean = f"{d['delta_e_mean']:.2f}" if d.get("delta_e_mean") is not None else "—"
-        p95 = f"{d['delta_e_p95']:.2f}" if d.get("delta_e_p95") is not None else "—"
-        out.append(f"| {d['label']} | {mean} | {p95} | {d['render_s']:.1f} | {d['samples']} |")
-    out.append(f"\nTotal {m['total_s']} s for {m['resolution'][0]}×{m['resolution'][1]} px.")
-    return "\n".join(out)
+    from multilayer_skin.addon.blender.render_job import metrics_table
+
+    return metrics_table(json.loads((DOCS / f"render_{preset}" / "metrics.json").read_text()))
 
 
 def shot_budget() -> str:

@@ -55,7 +55,7 @@ def monte_carlo_edge(stack: Stack, x_mm: np.ndarray, pixel_mm: float, photons: i
 
 
 def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, samples: int = 256,
-             seed: int = 0, photons: int = 100_000, columns: int = 420, rows: int = 16,
+             seed: int = 0, photons: int = 100_000, columns: int = 320, rows: int = 16,
              half_width_mm: float = 10.5, quiet: bool = False) -> dict:
     """Bake each of ``models`` (keys of :data:`EDGE_MODELS`) for the three-band skin, render it across the edge,
     compare with the Monte Carlo. Returns the figure's data and the metrics (fractions of the Monte Carlo's lit

@@ -50,10 +50,10 @@ LABELS = {
 #: with a dielectric surface, the same specular layer on every model).
 #: The draft fits 2 minutes on 2 cores: the reference's g = 0.8 walks behind a dielectric cost ~2 s per 1000 pixels
 #: at 64 samples here.
-QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 64,
-                     "edge_samples": 512, "edge_photons": 100_000},
-           "final": {"resolution": (640, 400), "samples": 128, "reference_samples": 256,
-                     "edge_samples": 2048, "edge_photons": 1_000_000}}
+QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 48, "closeup": (64, 40),
+                     "edge_samples": 512, "edge_rows": 12, "edge_photons": 60_000},
+           "final": {"resolution": (640, 400), "samples": 128, "reference_samples": 256, "closeup": (320, 200),
+                     "edge_samples": 2048, "edge_rows": 32, "edge_photons": 1_000_000}}
 
 
 def check_seed(seed) -> int:
@@ -116,6 +116,50 @@ class Progress:
         if not self.quiet:
             print(f"[{self.done}/{self.total}] {what} — {el:.0f} s elapsed, ETA {eta:.0f} s", file=sys.stderr,
                   flush=True)
+
+
+def _render_model(sc, model: str, out: Path, prefix: str, n_samples: int, seed: int) -> None:
+    """``<prefix><model>.exr/.png``; the reference as two half-sample renders with their own seeds (their spread is
+    its noise floor) and their mean."""
+    exr, png = out / f"{prefix}{model}.exr", out / f"{prefix}{model}.png"
+    if model != "reference":
+        _save_frame(sc, exr, png)
+        return
+    halves = []
+    for k, half in enumerate(("a", "b")):
+        sc.cycles.samples, sc.cycles.seed = max(1, n_samples // 2), seed + 1 + k
+        halves.append(out / f"{prefix}reference_half_{half}.exr")
+        _save_frame(sc, halves[-1], None)
+    write_exr(exr, 0.5 * (_read(halves[0]) + _read(halves[1])))
+    _save_png_of(sc, exr, png)
+
+
+def closeup_metrics(out: Path, models: list[str], working_space: str, mm_per_pixel: float,
+                    prefix: str = "closeup_") -> dict:
+    """dE2000 of each model's close-up against the reference's, per pixel (mean, p95) and of the mean colour of all
+    the skin in frame, beside the floor from the reference's two halves; one exposure scale (the reference's)."""
+    ref = _read(out / f"{prefix}reference.exr")
+    a, b = _read(out / f"{prefix}reference_half_a.exr"), _read(out / f"{prefix}reference_half_b.exr")
+    alpha = ref[..., 3] if ref.shape[2] > 3 else np.ones(ref.shape[:2])
+    skin = alpha > 0.99
+    lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+    scale = 1.0 / max(float(np.percentile(lum[skin], 99)), 1e-6) if skin.any() else 1.0
+    floor = 0.5 * delta_e_map(a, b, skin, scale, working_space)
+    res = {"resolution": [int(ref.shape[1]), int(ref.shape[0])], "mm_per_pixel": mm_per_pixel,
+           "skin_pixels": int(skin.sum()), "exposure_scale": scale,
+           "noise_floor": {"delta_e_mean": float(floor[skin].mean()) if skin.any() else None,
+                           "skin_mean": region_delta_e(a, b, skin, scale, working_space) / 2 if skin.any() else None},
+           "models": {}}
+    for m in models:
+        if m == "reference":
+            continue
+        img = _read(out / f"{prefix}{m}.exr")
+        de = delta_e_map(img, ref, skin, scale, working_space)
+        res["models"][m] = {"delta_e_mean": float(de[skin].mean()) if skin.any() else None,
+                            "delta_e_p95": float(np.percentile(de[skin], 95)) if skin.any() else None,
+                            "skin_mean": region_delta_e(img, ref, skin, scale, working_space)}
+        _write_png(out / f"diff_{prefix}{m}.png", false_colour(de, skin))
+    return res
 
 
 def _save_frame(sc, exr: Path, png: Path | None) -> None:
@@ -209,10 +253,18 @@ def rank_models(metrics: dict) -> dict:
     out = {}
     models = metrics["models"]
     for region in ("terminator", "shadow edge", "lit skin", "backlit ear"):
+        where = "frame region means"
+        close = metrics.get({"terminator": "closeup_terminator", "backlit ear": "closeup"}.get(region, ""), {})
         if region == "shadow edge":
             edge = metrics.get("edge", {}).get("models", {})
             err = {m: edge[m]["worst"] for m in ("multipole", "brdf", "default") if m in edge}
             floor = max((max(edge[m]["noise_fraction"]) for m in err), default=None)
+            where = "edge anchor, max difference as a fraction of the lit level"
+        elif close:  # where the mean free path spans pixels
+            err = {m: close["models"][m]["skin_mean"] for m in ("multipole", "brdf", "default")
+                   if m in close["models"] and close["models"][m]["skin_mean"] is not None}
+            floor = close["noise_floor"]["skin_mean"]
+            where = "close-up, ΔE2000 of the skin's mean colour"
         else:
             err = {m: models[m].get("regions", {}).get(region) for m in ("multipole", "brdf", "default")
                    if m in models}
@@ -221,7 +273,7 @@ def rank_models(metrics: dict) -> dict:
         if "multipole" not in err or len(err) < 2:
             continue
         others = {m: v for m, v in err.items() if m != "multipole"}
-        out[region] = {"product": err["multipole"], **others, "noise_floor": floor,
+        out[region] = {"product": err["multipole"], **others, "noise_floor": floor, "measured_on": where,
                        "product_at_most_half": all(err["multipole"] <= 0.5 * v for v in others.values()),
                        "margin_above_noise": floor is not None and all(v - err["multipole"] > 2 * floor
                                                                        for v in others.values())}
@@ -400,6 +452,11 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
                "models": {}, "bands": bands, "reference_anisotropy": g_ref, "bakes": bakes,
                "roughness": float(roughness), "bake_model": bake_model}
     paths = {}
+    masks, zoom = None, None
+    if scene_file is None and "reference" in models:
+        with stdout_to_stderr():
+            masks = S.region_masks(resolution, seed)
+        zoom = S.terminator_view(masks["terminator"], S.CLOSEUP_MM)
     for model in models:
         t0 = time.time()
         if scene_file is None:
@@ -432,17 +489,18 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
                 {"sigma_a": d["sigma_a"], "sigma_s": np.array(d["sigma_s_reduced"]) / (1 - g_ref)},
                 params.epidermis_mm, g_ref, objs, mmpu, eta=params.eta, roughness=roughness)
         exr, png = out / f"{model}.exr", out / f"{model}.png"
+        views = [("", None, resolution)]
+        if scene_file is None:
+            views.append(("closeup_", "Closeup", q["closeup"]))
+            if zoom is not None:
+                S.add_zoom_camera(sc, "Terminator", *zoom)
+                views.append(("terminator_", "Terminator", q["closeup"]))
         with stdout_to_stderr():
-            if model == "reference":  # two halves with their own seeds: their spread is the reference's noise
-                halves = []
-                for k, half in enumerate(("a", "b")):
-                    sc.cycles.samples, sc.cycles.seed = max(1, n_samples // 2), seed + 1 + k
-                    halves.append(out / f"reference_half_{half}.exr")
-                    _save_frame(sc, halves[-1], None)
-                write_exr(exr, 0.5 * (_read(halves[0]) + _read(halves[1])))
-                _save_png_of(sc, exr, png)
-            else:
-                _save_frame(sc, exr, png)
+            for prefix, camera, res in views:
+                if camera is not None:
+                    sc.camera = bpy.data.objects[camera]
+                    sc.render.resolution_x, sc.render.resolution_y = res
+                _render_model(sc, model, out, prefix, n_samples, seed)
         paths[model] = (exr, png)
         metrics["models"][model] = {"label": LABELS[model], "render_s": round(time.time() - t0, 2),
                                     "samples": n_samples, "exr": exr.name, "png": png.name}
@@ -466,9 +524,7 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             "rule": "half the ΔE2000 between the reference's two half-sample renders (seeds seed+1, seed+2): the "
                     "expected error of their mean, the reference"}
         regions = {}
-        if scene_file is None:
-            with stdout_to_stderr():
-                masks = S.region_masks(resolution, seed)
+        if masks is not None:
             regions = {"lit skin": masks["lit"] & lit, "terminator": masks["terminator"] & covered,
                        "backlit ear": masks["ear"] & covered}
             metrics["regions"] = {name: {"pixels": int(m.sum())} for name, m in regions.items()}
@@ -493,23 +549,80 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
 
         with stdout_to_stderr():
             e = run_edge(params, bands["wavelengths_nm"], edge_models, roughness, bake_model,
-                         q["edge_samples"], seed, q["edge_photons"], quiet=quiet)
+                         q["edge_samples"], seed, q["edge_photons"], rows=q["edge_rows"], quiet=quiet)
         metrics["edge"] = edge_metrics(e)
         edge_plot(out / "edge.png", e, f"{preset_name or 'skin'}: exitance across a shadow edge")
         steps.step("shadow-edge anchor")
     elif edge_skipped:
         metrics["edge"] = {"skipped": edge_skipped}
+    if "reference" in paths and (out / "closeup_reference.exr").is_file():
+        metrics["closeup"] = closeup_metrics(out, models, working_space, S.CLOSEUP_MM / q["closeup"][0])
+    if "reference" in paths and (out / "terminator_reference.exr").is_file():
+        metrics["closeup_terminator"] = closeup_metrics(out, models, working_space,
+                                                        zoom[2] / q["closeup"][0], "terminator_")
     if "reference" in paths or "models" in metrics.get("edge", {}):
         metrics["ranking"] = rank_models(metrics)
     tiles = [(LABELS[m], paths[m][1]) for m in models]
     tiles += [(f"dE2000 {LABELS[m].split(' ', 1)[0]} vs (4)", out / f"diff_{m}.png") for m in models
               if (out / f"diff_{m}.png").exists()]
     contact_sheet(tiles, out / "contact_sheet.png", footer=sheet_footer(metrics, models))
+    for prefix, key, sheet, title in (("closeup_", "closeup", "contact_sheet_closeup.png", "the backlit ear's rim"),
+                                      ("terminator_", "closeup_terminator", "contact_sheet_terminator.png",
+                                       "the head's terminator band")):
+        if not any((out / f"{prefix}{m}.png").is_file() for m in models):
+            continue
+        close = [(LABELS[m], out / f"{prefix}{m}.png") for m in models]
+        close += [(f"dE2000 {LABELS[m].split(' ', 1)[0]} vs (4)", out / f"diff_{prefix}{m}.png") for m in models
+                  if (out / f"diff_{prefix}{m}.png").exists()]
+        cm = metrics.get(key, {})
+        foot = [f"close-up of {title}: about {S.CLOSEUP_MM:g} mm wide, {cm.get('mm_per_pixel', 0):.2f} mm per pixel"]
+        if cm:
+            foot.append(f"reference noise floor: per-pixel dE2000 {cm['noise_floor']['delta_e_mean']:.2f}, "
+                        f"skin mean {cm['noise_floor']['skin_mean']:.2f}")
+            foot += [f"{LABELS[m]}: per-pixel dE2000 {d['delta_e_mean']:.2f}, skin mean {d['skin_mean']:.2f}"
+                     for m, d in cm["models"].items()]
+        contact_sheet(close, out / sheet, footer=foot)
     metrics["total_s"] = round(time.time() - t_start, 1)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     write_report(out, metrics, models)
     steps.step("metrics, contact sheet and report")
     return metrics
+
+
+def metrics_table(m: dict) -> str:
+    """The job's numbers as a Markdown table: per-pixel and region dE2000, close-up, shadow edge, noise floor."""
+
+    def f2(v):
+        return "—" if v is None else f"{v:.2f}"
+
+    regions = list(m.get("regions", {}))
+    close = m.get("closeup", {}).get("models", {})
+    edge = m.get("edge", {}).get("models", {})
+    out = ["| model | per-pixel ΔE2000 mean | " + " | ".join(f"{r} ΔE" for r in regions)
+           + " | close-up ΔE | shadow edge (max, % of lit) | render time (s) | samples |",
+           "|---" * (6 + len(regions)) + "|"]
+    for name, d in m["models"].items():
+        regs = " | ".join(f2(d.get("regions", {}).get(r)) for r in regions)
+        e = edge.get(name)
+        e = "—" if e is None else "/".join(f"{100 * v:.1f}" for v in e["max_difference"])
+        out.append(f"| {d['label']} | {f2(d.get('delta_e_mean'))} | {regs} | {f2(close.get(name, {}).get('skin_mean'))} "
+                   f"| {e} | {d['render_s']:.1f} | {d['samples']} |")
+    nf = m.get("noise_floor", {})
+    floor_regions = " | ".join(f2(m["regions"][r].get("noise_floor")) for r in regions)
+    cf = m.get("closeup", {}).get("noise_floor", {}).get("skin_mean")
+    ef = max((max(v["noise_fraction"]) for v in edge.values()), default=None)
+    if nf:
+        out.append(f"| *noise floor of the reference* | {f2(nf.get('delta_e_mean'))} | {floor_regions} | {f2(cf)} | "
+                   f"{'—' if ef is None else f'{100 * ef:.1f}'} (render) | | |")
+    out.append(f"\nTotal {m['total_s']} s for {m['resolution'][0]}×{m['resolution'][1]} px (close-up "
+               f"{m.get('closeup', {}).get('resolution', ['—', '—'])[0]} px across 25 mm).")
+    rank = m.get("ranking", {})
+    if rank:
+        out.append("Product at most half the error of BRDF only and the default Random Walk (Skin): "
+                   + "; ".join(f"{k} {'yes' if v['product_at_most_half'] else 'no'}"
+                               f"{' (above 2× the noise floor)' if v['margin_above_noise'] else ' (not above 2× the noise floor)'}"
+                               for k, v in rank.items()) + ".")
+    return "\n".join(out)
 
 
 def write_report(out: Path, metrics: dict, models: list[str]) -> None:
@@ -520,12 +633,12 @@ def write_report(out: Path, metrics: dict, models: list[str]) -> None:
              f"{metrics['working_space']}. Reference bands at "
              + ", ".join(f"{w:g} nm" for w in metrics["bands"]["wavelengths_nm"])
              + f", anisotropy g = {metrics['reference_anisotropy']:g} for the reference and the bakes alike.", "", "![contact sheet](contact_sheet.png)", "",
-             "| model | ΔE2000 mean | ΔE2000 p95 | render time (s) | samples |", "|---|---|---|---|---|"]
-    for m in models:
-        d = metrics["models"][m]
-        mean = f"{d['delta_e_mean']:.2f}" if d.get("delta_e_mean") is not None else "—"
-        p95 = f"{d['delta_e_p95']:.2f}" if d.get("delta_e_p95") is not None else "—"
-        lines.append(f"| {d['label']} | {mean} | {p95} | {d['render_s']:.1f} | {d['samples']} |")
+             metrics_table(metrics)]
+    for sheet, title in (("contact_sheet_closeup.png", "the backlit ear"), ("contact_sheet_terminator.png",
+                                                                          "the head's terminator band")):
+        if (out / sheet).exists():
+            lines += ["", f"Close-up of {title} (about 25 mm across, the mean free path spans pixels):", "",
+                      f"![close-up]({sheet})"]
     if (out / "profile.png").exists():
         lines += ["", "![profiles](profile.png)"]
     if "models" in metrics.get("edge", {}):

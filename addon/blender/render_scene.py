@@ -18,6 +18,8 @@ MM_PER_UNIT = 100.0
 SKIN_OBJECTS = ("Head", "Ear", "Swatch")
 #: The fill: a uniform world (linear RGB), and the key light's size (units).
 WORLD_RGB, KEY_SIZE, RIM_SIZE = (0.09, 0.09, 0.1), 4.0, 3.0
+#: Width (mm) the close-up camera sees.
+CLOSEUP_MM = 25.0
 #: Volume (and total) bounce limit of the path-traced reference (Blender's maximum).
 VOLUME_BOUNCES = 1024
 #: Gap between the epidermis shell's inner face and the dermis below, as a fraction of the epidermis thickness
@@ -97,6 +99,13 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     cam.rotation_euler = (math.radians(90), 0, 0)
     sc.collection.objects.link(cam)
     sc.camera = cam
+    # the close-up: 25 mm of the ear's rim, backlit, where a mean free path spans pixels (orthographic, front view)
+    close = bpy.data.cameras.new("Closeup")
+    close.type, close.ortho_scale = "ORTHO", CLOSEUP_MM / MM_PER_UNIT
+    close_obj = bpy.data.objects.new("Closeup", close)
+    close_obj.location = (1.12, -3.0, 0.12)
+    close_obj.rotation_euler = (math.radians(90), 0, 0)
+    sc.collection.objects.link(close_obj)
     # lights: a large key (front-left), a rim behind the ear and a bright world as the fill. The reference's
     # dielectric surface blocks next-event estimation from inside the skin, so its walks must find the lights by
     # chance: large lights and a bright world are what they find (issue #14).
@@ -113,6 +122,34 @@ def build_scene(resolution=(320, 200), samples=32, seed=0):
     area("Key", (-3.0, -3.5, 2.5), (55, 0, -40), 700.0, KEY_SIZE)
     area("Rim", (1.0, 2.2, 0.2), (-90, 0, 0), 300.0, RIM_SIZE)
     return sc
+
+
+def terminator_view(terminator: np.ndarray, width_mm: float, zoom: float = 16.0):
+    """Where the terminator band lies in the main camera's frame: (shift_x, shift_y, width_mm) for a camera at the
+    main camera's place with ``zoom`` × its focal length, centred on the band's pixel centroid; None if no band."""
+    if not terminator.any():
+        return None
+    h, w = terminator.shape
+    rows, cols = np.nonzero(terminator)
+    u, v = (cols.mean() + 0.5) / w - 0.5, 0.5 - (rows.mean() + 0.5) / h
+    return float(u * zoom), float(v * zoom * h / w), float(width_mm), zoom
+
+
+def add_zoom_camera(sc, name: str, shift_x: float, shift_y: float, width_mm: float, zoom: float):
+    """A camera at the scene camera's place and orientation with ``zoom`` × its lens, shifted onto a point of its
+    frame (shifts in units of the frame width, as Blender's), its own resolution set by the caller."""
+    bpy = _bpy()
+    main = sc.camera
+    data = main.data.copy()
+    data.name = name
+    data.lens = main.data.lens * zoom
+    data.shift_x, data.shift_y = shift_x, shift_y
+    data.sensor_fit = "HORIZONTAL"
+    cam = bpy.data.objects.new(name, data)
+    cam.location, cam.rotation_euler = main.location.copy(), main.rotation_euler.copy()  # matrix_world is not
+    # evaluated yet in a scene built from code
+    sc.collection.objects.link(cam)
+    return cam
 
 
 def region_masks(resolution, seed: int = 0) -> dict:
