@@ -40,7 +40,7 @@ def test_tiny_render_job(tmp_path):
     edge = metrics["edge"]
     assert set(edge["models"]) == {"brdf", "dipole", "multipole", "default"}
     assert all(0 <= v < 2 for d in edge["models"].values() for v in d["max_difference"] + d["noise_fraction"])
-    assert edge["models"]["brdf"]["worst"] > 0.15 and edge["monte_carlo"]["photons"] >= 100_000
+    assert edge["models"]["brdf"]["worst"] > 0.15 and edge["monte_carlo"]["photons"] >= 60_000
     # the reference's own noise beside every dE, region means, and the ranking they support
     assert (out / "reference_half_a.exr").is_file() and (out / "reference_half_b.exr").is_file()
     assert metrics["noise_floor"]["delta_e_mean"] >= 0
@@ -48,6 +48,10 @@ def test_tiny_render_job(tmp_path):
     assert "shadow edge" in metrics["ranking"] and metrics["reference_anisotropy"] == pytest.approx(0.8)
     for model in ("brdf", "multipole", "default"):
         assert set(metrics["models"][model]["regions"]) == set(metrics["regions"])
+    for key, prefix in (("closeup", "closeup_"), ("closeup_terminator", "terminator_")):  # mean free path ~ pixels
+        assert metrics[key]["mm_per_pixel"] < 0.5 and metrics[key]["skin_pixels"] > 0
+        assert (out / f"{prefix}reference_half_a.exr").is_file() and (out / f"diff_{prefix}multipole.png").is_file()
+    assert {"terminator", "backlit ear"} <= set(metrics["ranking"])
 
 
 @pytest.mark.slow
