@@ -103,12 +103,9 @@ def _box(name: str, size: float, depth: float, offset: tuple[float, float]):
     return obj
 
 
-def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 512):
+def _occluder(name: str, verts, faces):
+    """A black, camera-invisible mesh just above the slab that blocks the sun (and the exit light under it)."""
     bpy = _bpy()
-    ang = np.linspace(0, 2 * math.pi, segments, endpoint=False)
-    verts = [(inner * math.cos(t), inner * math.sin(t), z) for t in ang] + [
-        (outer * math.cos(t), outer * math.sin(t), z) for t in ang]
-    faces = [(i, (i + 1) % segments, segments + (i + 1) % segments, segments + i) for i in range(segments)]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], faces)
     obj = bpy.data.objects.new(name, mesh)
@@ -122,9 +119,16 @@ def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 51
     return obj
 
 
+def _annulus(name: str, inner: float, outer: float, z: float, segments: int = 512):
+    ang = np.linspace(0, 2 * math.pi, segments, endpoint=False)
+    verts = [(inner * math.cos(t), inner * math.sin(t), z) for t in ang] + [
+        (outer * math.cos(t), outer * math.sin(t), z) for t in ang]
+    faces = [(i, (i + 1) % segments, segments + (i + 1) % segments, segments + i) for i in range(segments)]
+    return _occluder(name, verts, faces)
+
+
 def empty_material(name: str):
     """A new material with only a Material Output node; returns (material, output node)."""
-    bpy = _bpy()
     mat = new_material(name)
     nt = mat.node_tree
     for n in list(nt.nodes):
@@ -229,26 +233,34 @@ class CdfRig:
             self.occluder = _annulus("occluder", a, 4.0 * SLAB_SIZE, 1e-4)
 
 
-def cdf_rig(make_material, samples: int = 4096, seed: int = 0) -> CdfRig:
-    """Build the measurement scene; ``make_material()`` is called after the reset and gives the slab's material."""
+def _slab_scene(samples: int, seed: int, resolution: tuple[int, int], material, ortho_scale: float,
+                sun: bool = True):
+    """A thick slab with ``material`` seen from above by an orthographic camera ``ortho_scale`` wide, optionally
+    under a sun of strength π (a white Lambertian surface renders 1); returns (scene, slab)."""
     bpy = _bpy()
     sc = reset_scene(samples, seed)
-    sc.render.resolution_x = sc.render.resolution_y = 4
+    sc.render.resolution_x, sc.render.resolution_y = resolution
     slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
-    material = make_material()
-    slab.data.materials.append(material)
+    slab.data.materials.append(material() if callable(material) else material)
     cam_data = bpy.data.cameras.new("cam")
     cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 0.002
+    cam_data.ortho_scale = ortho_scale
     cam = bpy.data.objects.new("cam", cam_data)
     cam.location = (0, 0, 50)
     sc.collection.objects.link(cam)
     sc.camera = cam
-    sun_data = bpy.data.lights.new("sun", "SUN")
-    sun_data.energy = math.pi
-    sun_data.angle = 0.0
-    sun = bpy.data.objects.new("sun", sun_data)
-    sc.collection.objects.link(sun)
+    if sun:
+        sun_data = bpy.data.lights.new("sun", "SUN")
+        sun_data.energy = math.pi
+        sun_data.angle = 0.0
+        sc.collection.objects.link(bpy.data.objects.new("sun", sun_data))
+    return sc, slab
+
+
+def cdf_rig(make_material, samples: int = 4096, seed: int = 0) -> CdfRig:
+    """Build the measurement scene; ``make_material()`` is called after the reset and gives the slab's material."""
+    sc, slab = _slab_scene(samples, seed, (4, 4), make_material, 0.002)
+    material = slab.data.materials[0]
     path = os.path.join(tempfile.mkdtemp(prefix="mls_cdf_"), "cdf.exr")
     return CdfRig(sc, slab, material, None, path)
 
@@ -287,18 +299,7 @@ def view_response(make_material, angles_deg, samples: int = 1024, seed: int = 0,
 
 def _half_plane(name: str, size: float, z: float):
     """A black occluder over x < 0 (invisible to the camera): the shadow edge lies on the y axis."""
-    bpy = _bpy()
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata([(-size, -size, z), (0.0, -size, z), (0.0, size, z), (-size, size, z)], [], [(0, 1, 2, 3)])
-    obj = bpy.data.objects.new(name, mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.visible_camera = False
-    mat = new_material(name + "_black")
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
-    bsdf.inputs["Base Color"].default_value = (0, 0, 0, 1)
-    bsdf.inputs["Specular IOR Level"].default_value = 0.0
-    obj.data.materials.append(mat)
-    return obj
+    return _occluder(name, [(-size, -size, z), (0.0, -size, z), (0.0, size, z), (-size, size, z)], [(0, 1, 2, 3)])
 
 
 def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5, columns: int = 420,
@@ -313,23 +314,8 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     rows, which see the same x, over √rows).
     """
     bpy = _bpy()
-    sc = reset_scene(samples, seed)
-    sc.render.resolution_x, sc.render.resolution_y = columns, rows
-    slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
-    material = make_material()
-    slab.data.materials.append(material)
+    sc, slab = _slab_scene(samples, seed, (columns, rows), make_material, 2.0 * half_width_mm)
     _half_plane("occluder", 4.0 * SLAB_SIZE, 1e-4)
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 2.0 * half_width_mm
-    cam = bpy.data.objects.new("cam", cam_data)
-    cam.location = (0, 0, 50)
-    sc.collection.objects.link(cam)
-    sc.camera = cam
-    sun_data = bpy.data.lights.new("sun", "SUN")
-    sun_data.energy = math.pi
-    sun_data.angle = 0.0
-    sc.collection.objects.link(bpy.data.objects.new("sun", sun_data))
     path = os.path.join(tempfile.mkdtemp(prefix="mls_edge_"), "edge.exr")
     sc.render.filepath = path
 
@@ -398,18 +384,9 @@ def specular_albedo(ior: float = 1.4, roughness: float = 0.4, samples: int = 102
     """What Cycles' Principled specular layer reflects of a uniform white world seen along the normal: by
     reciprocity its directional albedo E(μ = 1), the light the layer keeps from entering the skin."""
     bpy = _bpy()
-    sc = reset_scene(samples, seed)
+    sc, _ = _slab_scene(samples, seed, (4, 4), lambda: specular_twin_material("highlight", ior, roughness), 0.002,
+                        sun=False)
     sc.world = uniform_world("white", (1.0, 1.0, 1.0))
-    sc.render.resolution_x = sc.render.resolution_y = 4
-    slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
-    slab.data.materials.append(specular_twin_material("highlight", ior, roughness))
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 0.002
-    cam = bpy.data.objects.new("cam", cam_data)
-    cam.location = (0, 0, 50)
-    sc.collection.objects.link(cam)
-    sc.camera = cam
     path = os.path.join(tempfile.mkdtemp(prefix="mls_spec_"), "spec.exr")
     sc.render.filepath = path
     bpy.ops.render.render(write_still=True)

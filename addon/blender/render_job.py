@@ -597,25 +597,27 @@ def metrics_table(m: dict) -> str:
 
     regions = list(m.get("regions", {}))
     close = m.get("closeup", {}).get("models", {})
+    term = m.get("closeup_terminator", {}).get("models", {})
     edge = m.get("edge", {}).get("models", {})
     out = ["| model | per-pixel ΔE2000 mean | " + " | ".join(f"{r} ΔE" for r in regions)
-           + " | close-up ΔE | shadow edge (max, % of lit) | render time (s) | samples |",
-           "|---" * (6 + len(regions)) + "|"]
+           + " | ear close-up ΔE | terminator close-up ΔE | shadow edge (max, % of lit) | render time (s) | samples |",
+           "|---" * (7 + len(regions)) + "|"]
     for name, d in m["models"].items():
         regs = " | ".join(f2(d.get("regions", {}).get(r)) for r in regions)
         e = edge.get(name)
         e = "—" if e is None else "/".join(f"{100 * v:.1f}" for v in e["max_difference"])
         out.append(f"| {d['label']} | {f2(d.get('delta_e_mean'))} | {regs} | {f2(close.get(name, {}).get('skin_mean'))} "
-                   f"| {e} | {d['render_s']:.1f} | {d['samples']} |")
+                   f"| {f2(term.get(name, {}).get('skin_mean'))} | {e} | {d['render_s']:.1f} | {d['samples']} |")
     nf = m.get("noise_floor", {})
     floor_regions = " | ".join(f2(m["regions"][r].get("noise_floor")) for r in regions)
     cf = m.get("closeup", {}).get("noise_floor", {}).get("skin_mean")
+    tf = m.get("closeup_terminator", {}).get("noise_floor", {}).get("skin_mean")
     ef = max((max(v["noise_fraction"]) for v in edge.values()), default=None)
     if nf:
-        out.append(f"| *noise floor of the reference* | {f2(nf.get('delta_e_mean'))} | {floor_regions} | {f2(cf)} | "
+        out.append(f"| *noise floor of the reference* | {f2(nf.get('delta_e_mean'))} | {floor_regions} | {f2(cf)} | {f2(tf)} | "
                    f"{'—' if ef is None else f'{100 * ef:.1f}'} (render) | | |")
     out.append(f"\nTotal {m['total_s']} s for {m['resolution'][0]}×{m['resolution'][1]} px (close-up "
-               f"{m.get('closeup', {}).get('resolution', ['—', '—'])[0]} px across 25 mm).")
+               f"{m.get('closeup', {}).get('resolution', ['—', '—'])[0]} px across about 25 mm; the terminator row of the ranking reads the terminator close-up).")
     rank = m.get("ranking", {})
     if rank:
         out.append("Product at most half the error of BRDF only and the default Random Walk (Skin): "
