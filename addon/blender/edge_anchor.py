@@ -23,6 +23,8 @@ EDGE_MODELS = {"brdf": "BRDF only", "dipole": "dipole bake", "multipole": "produ
                "default": "Random Walk (Skin), default radius"}
 #: |x| window of the figure of merit (mm) and the bar the product's bake must clear.
 WINDOW_MM, PASS_FRACTION = (0.1, 10.0), 0.03
+#: Lit level (per incident flux) below which the edge renders get more samples (∝ 1/lit², at most 4×).
+DARK_LIT = 0.15
 #: Monte Carlo radii (mm): fine near the edge, out to where every skin preset has let its light out.
 MC_RADII = np.concatenate([[0.0], np.geomspace(0.002, 60.0, 180)])
 
@@ -57,8 +59,8 @@ def monte_carlo_edge(stack: Stack, x_mm: np.ndarray, pixel_mm: float, photons: i
 def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, samples: int = 256,
              seed: int = 0, photons: int = 100_000, columns: int = 320, rows: int = 16,
              half_width_mm: float = 10.5, quiet: bool = False) -> dict:
-    """Bake each of ``models`` (keys of :data:`EDGE_MODELS`) for the three-band skin, render it across the edge,
-    compare with the Monte Carlo. Returns the figure's data and the metrics (fractions of the Monte Carlo's lit
+    """Bake each of ``models`` (keys of :data:`EDGE_MODELS`) for the three-band skin, render it across the edge
+    (``samples``, more for a dark skin: :data:`DARK_LIT`), compare with the Monte Carlo. Returns the figure's data and the metrics (fractions of the Monte Carlo's lit
     level, per channel)."""
     from ..bake.bake import bake
     from . import render_scene as S
@@ -69,6 +71,9 @@ def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, 
     pixel = 2.0 * half_width_mm / columns
     x = -half_width_mm + (np.arange(columns) + 0.5) * pixel
     mc = monte_carlo_edge(stack, x, pixel, photons, seed + 11)
+    # the render's noise as a fraction of the lit level grows as the skin darkens: up to 4x the samples below
+    # DARK_LIT, so a dark skin's edge is resolved as well as a fair one's
+    samples = int(samples * min(4.0, max(1.0, (DARK_LIT / float(np.min(mc["lit"]))) ** 2)))
     ior = float(stack.layers[0].eta)
     out = {"x_mm": x, "mc": mc, "models": {}, "wavelengths_nm": list(wavelengths_nm), "samples": samples,
            "pixel_mm": pixel, "rows": rows, "window_mm": list(WINDOW_MM), "pass_fraction": PASS_FRACTION}
