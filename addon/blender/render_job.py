@@ -7,18 +7,20 @@ Models (identical scene, lights, camera, samples and seed):
    1 mm, :func:`addon.physics.layers.homogeneous_equivalent`), its dipole profile baked to Cycles;
 3. ``multipole`` — the product's bake: the layered profile (the default model, ``transport``; ``--bake-model``)
    baked to Cycles (the key keeps its historical name);
-4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, refractive
-   outer boundary) with per-band coefficients;
+4. ``reference`` — ground truth: path-traced layered volumes (epidermis shell over dermis, the preset's g) under
+   a dielectric surface of the skin's index, per-band coefficients (:func:`.render_scene.layered_reference`);
 5. ``default`` — what a user gets by hand: Random Walk (Skin), Blender's default radius, same colour.
 
-All five share an index-matched skin surface without a specular layer, so the comparison isolates
-subsurface transport (a refractive boundary would leave the volume reference to chance light hits; see
-:func:`addon.blender.render_scene.layered_reference`).
+Every model renders the same skin at every quality (air above a dielectric surface, the same specular layer);
+the quality changes resolution and samples only. The reference renders as two half-sample seeds, whose spread
+is the noise floor reported beside every ΔE2000; region means (lit skin, terminator, backlit ear), two close-ups
+(the ear's rim, the head's terminator) and the shadow-edge anchor (:mod:`.edge_anchor`, exact against the Monte
+Carlo) are where the models separate above that floor (issue #14).
 
-Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view transform),
-``diff_<model>.png`` (false-colour ΔE2000 against the reference, 0–10), ``contact_sheet.png``,
-``profile.png``, ``metrics.json`` and ``report.md``. Image I/O, compositing and text with OpenImageIO,
-ΔE with colour-science.
+Outputs in the folder: ``<model>.exr`` (scene-linear), ``<model>.png`` (AgX view transform), the same with the
+``closeup_`` and ``terminator_`` prefixes, the reference's halves, ``diff_*.png`` (false-colour ΔE2000 against the
+reference, 0–10), ``contact_sheet*.png``, ``edge.png``, ``profile.png``, ``metrics.json`` and ``report.md``. Image
+I/O, compositing and text with OpenImageIO, ΔE with colour-science.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """The default comparison scene and the per-model materials, built from code (needs bpy).
 
 Scene (scene units: 1 unit = ``MM_PER_UNIT`` mm): a subdivided Suzanne as a head-like form, a thin
-ear-like slab lit from behind by a rim light so transmission shows, a key area light, and a flat swatch.
-Each model gets the same scene; only the skin material (or, for the reference, the skin objects) change.
+ear-like slab lit from behind by a rim light so transmission shows, a large key area light, a bright world as the
+fill, a flat swatch, and a close-up camera on the ear's rim. Each model gets the same scene; only the skin material
+(or, for the reference, the skin objects) change.
 """
 
 from __future__ import annotations
