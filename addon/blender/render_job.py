@@ -54,7 +54,7 @@ LABELS = {
 #: at 64 samples here.
 QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 48, "closeup": (64, 40),
                      "edge_samples": 512, "edge_rows": 12, "edge_photons": 60_000},
-           "final": {"resolution": (640, 400), "samples": 128, "reference_samples": 256, "closeup": (320, 200),
+           "final": {"resolution": (480, 300), "samples": 128, "reference_samples": 192, "closeup": (160, 100),
                      "edge_samples": 2048, "edge_rows": 32, "edge_photons": 1_000_000}}
 
 
