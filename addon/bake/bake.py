@@ -189,8 +189,8 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
         raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")
     cal, native = calibration_for(sem)
     ior = float(source.eta if kind == "skin" else source.layers[0].eta)
-    some = cal[method or METHODS[0]].meta
-    entering, fit_scale, render_scale = surface_shares(some, ior, float(roughness))
+    # one table file: its surface (IOR, roughness, specular level) is the same for both methods
+    entering, fit_scale, render_scale = surface_shares(cal[method or METHODS[0]].meta, ior, float(roughness))
     m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm, cal,
                                         fit_scale)
     if score > tolerance:

@@ -136,6 +136,28 @@ def _render_model(sc, model: str, out: Path, prefix: str, n_samples: int, seed: 
     _save_png_of(sc, exr, png)
 
 
+#: Rec. 709 luminance weights of the exposure rule.
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def exposure_scale(ref: np.ndarray, mask: np.ndarray) -> float:
+    """The one exposure every image of a comparison gets: the reference's 99th-percentile luminance in ``mask`` → 1."""
+    lum = ref[..., :3] @ LUMINANCE
+    return 1.0 / max(float(np.percentile(lum[mask], 99)), 1e-6) if mask.any() else 1.0
+
+
+def pixel_stats(de: np.ndarray, mask: np.ndarray) -> tuple[float | None, float | None]:
+    """(mean, 95th percentile) of a ΔE map over ``mask``; None for an empty mask."""
+    vals = de[mask]
+    return (float(vals.mean()), float(np.percentile(vals, 95))) if vals.size else (None, None)
+
+
+def region_floor(half_a: np.ndarray, half_b: np.ndarray, mask: np.ndarray, scale: float, working_space: str):
+    """Half the region ΔE2000 between the reference's two halves (the expected error of their mean); None if empty."""
+    de = region_delta_e(half_a, half_b, mask, scale, working_space)
+    return None if de is None else de / 2
+
+
 def closeup_metrics(out: Path, models: list[str], working_space: str, mm_per_pixel: float,
                     prefix: str = "closeup_") -> dict:
     """dE2000 of each model's close-up against the reference's, per pixel (mean, p95) and of the mean colour of all
@@ -144,21 +166,19 @@ def closeup_metrics(out: Path, models: list[str], working_space: str, mm_per_pix
     a, b = _read(out / f"{prefix}reference_half_a.exr"), _read(out / f"{prefix}reference_half_b.exr")
     alpha = ref[..., 3] if ref.shape[2] > 3 else np.ones(ref.shape[:2])
     skin = alpha > 0.99
-    lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
-    scale = 1.0 / max(float(np.percentile(lum[skin], 99)), 1e-6) if skin.any() else 1.0
-    floor = 0.5 * delta_e_map(a, b, skin, scale, working_space)
+    scale = exposure_scale(ref, skin)
     res = {"resolution": [int(ref.shape[1]), int(ref.shape[0])], "mm_per_pixel": mm_per_pixel,
            "skin_pixels": int(skin.sum()), "exposure_scale": scale,
-           "noise_floor": {"delta_e_mean": float(floor[skin].mean()) if skin.any() else None,
-                           "skin_mean": region_delta_e(a, b, skin, scale, working_space) / 2 if skin.any() else None},
+           "noise_floor": {"delta_e_mean": pixel_stats(0.5 * delta_e_map(a, b, skin, scale, working_space), skin)[0],
+                           "skin_mean": region_floor(a, b, skin, scale, working_space)},
            "models": {}}
     for m in models:
         if m == "reference":
             continue
         img = _read(out / f"{prefix}{m}.exr")
         de = delta_e_map(img, ref, skin, scale, working_space)
-        res["models"][m] = {"delta_e_mean": float(de[skin].mean()) if skin.any() else None,
-                            "delta_e_p95": float(np.percentile(de[skin], 95)) if skin.any() else None,
+        mean, p95 = pixel_stats(de, skin)
+        res["models"][m] = {"delta_e_mean": mean, "delta_e_p95": p95,
                             "skin_mean": region_delta_e(img, ref, skin, scale, working_space)}
         _write_png(out / f"diff_{prefix}{m}.png", false_colour(de, skin))
     return res
@@ -511,37 +531,33 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     if "reference" in paths:
         ref = _read(paths["reference"][0])
         half_a, half_b = _read(out / "reference_half_a.exr"), _read(out / "reference_half_b.exr")
-        lum = ref[..., :3] @ np.array([0.2126, 0.7152, 0.0722])
+        lum = ref[..., :3] @ LUMINANCE
         alpha = ref[..., 3] if ref.shape[2] > 3 else np.ones(lum.shape)
         covered = alpha > 0.99
         lit = covered & (lum > 0.05 * np.percentile(lum[covered], 99)) if covered.any() else covered
-        scale = 1.0 / max(np.percentile(lum[lit], 99), 1e-6) if lit.any() else 1.0
-        floor_map = 0.5 * delta_e_map(half_a, half_b, lit, scale, working_space)
+        scale = exposure_scale(ref, lit)
         metrics["mask"] = {"lit_skin_pixels": int(lit.sum()), "exposure_scale": float(scale),
                            "rule": "alpha > 0.99 and luminance > 5 % of the reference's 99th percentile",
                            "blur_px": BLUR_PX}
+        floor_mean, floor_p95 = pixel_stats(0.5 * delta_e_map(half_a, half_b, lit, scale, working_space), lit)
         metrics["noise_floor"] = {
-            "delta_e_mean": float(floor_map[lit].mean()) if lit.any() else None,
-            "delta_e_p95": float(np.percentile(floor_map[lit], 95)) if lit.any() else None,
+            "delta_e_mean": floor_mean, "delta_e_p95": floor_p95,
             "rule": "half the ΔE2000 between the reference's two half-sample renders (seeds seed+1, seed+2): the "
                     "expected error of their mean, the reference"}
         regions = {}
         if masks is not None:
             regions = {"lit skin": masks["lit"] & lit, "terminator": masks["terminator"] & covered,
                        "backlit ear": masks["ear"] & covered}
-            metrics["regions"] = {name: {"pixels": int(m.sum())} for name, m in regions.items()}
-            for name, m in regions.items():
-                metrics["regions"][name]["noise_floor"] = region_delta_e(half_a, half_b, m, scale,
-                                                                          working_space) / 2
+            metrics["regions"] = {name: {"pixels": int(m.sum()),
+                                         "noise_floor": region_floor(half_a, half_b, m, scale, working_space)}
+                                  for name, m in regions.items()}
         for model, (exr, _) in paths.items():
             if model == "reference":
                 continue
             img = _read(exr)
             de = delta_e_map(img, ref, lit, scale, working_space)
-            vals = de[lit]
             d = metrics["models"][model]
-            d["delta_e_mean"] = float(vals.mean()) if vals.size else None
-            d["delta_e_p95"] = float(np.percentile(vals, 95)) if vals.size else None
+            d["delta_e_mean"], d["delta_e_p95"] = pixel_stats(de, lit)
             d["regions"] = {name: region_delta_e(img, ref, m, scale, working_space) for name, m in regions.items()}
             _write_png(out / f"diff_{model}.png", false_colour(de, lit))
     if targets:
