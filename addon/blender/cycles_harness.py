@@ -1,4 +1,4 @@
-"""Headless Cycles measurements of subsurface scattering (needs bpy; imported lazily).
+"""Headless Cycles (and EEVEE) measurements of subsurface scattering (needs bpy; imported lazily).
 
 The radial-CDF recipe of blender.md §2: a thick slab lit by a sun of strength π
 through a black annulus occluder with a hole of radius a just above the
@@ -6,6 +6,9 @@ surface (invisible to the camera), and a tiny orthographic camera on the beam
 axis. By reciprocity the pixel value is C(a) = ∫₀^a R(r) 2πr dr, the energy the
 subsurface lobe returns within radius a. Without the occluder the pixel is the
 total diffuse reflectance. One point costs about 0.5 s at 4096 samples (±0.001).
+
+EEVEE blurs subsurface light in screen space, so the 4-pixel radial-CDF camera cannot see it; the straight
+shadow-edge recipe (:func:`render_edge` with ``engine="EEVEE"``) keeps the lit area in frame and measures it.
 """
 
 from __future__ import annotations
@@ -21,6 +24,22 @@ from .image_io import read_image as read_exr
 
 #: Slab size (scene units) and offset of the measurement axis from the mesh diagonal (blender.md §2.2 pitfall 1).
 SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET = 400.0, 100.0, (37.3, 11.1)
+#: Height (mm) of the shadow-edge occluder above the slab: Cycles traces the shadow exactly; EEVEE's shadow map bias
+#: swallowed an occluder 1e-4 mm above the surface (no shadow at all, measured), 0.5 mm casts a sharp one.
+OCCLUDER_Z = {"CYCLES": 1e-4, "EEVEE": 0.5}
+
+
+def eevee_engine_id() -> str:
+    """EEVEE's engine id in the running Blender (``BLENDER_EEVEE_NEXT`` in 4.2–4.5, ``BLENDER_EEVEE`` again in 5.x)."""
+    return "BLENDER_EEVEE_NEXT" if _bpy().app.version < (5, 0, 0) else "BLENDER_EEVEE"
+
+
+def use_eevee(scene, samples: int) -> None:
+    """Render ``scene`` with EEVEE at ``samples`` anti-aliasing samples, everything else at a new scene's defaults
+    (what an artist has), except what a measurement must pin: no soft-shadow filtering (the sun's Filter radius 0,
+    set on the light) and the Standard view transform (set by :func:`reset_scene`)."""
+    scene.render.engine = eevee_engine_id()
+    scene.eevee.taa_render_samples = int(samples)
 
 
 def _bpy():
@@ -234,11 +253,14 @@ class CdfRig:
 
 
 def _slab_scene(samples: int, seed: int, resolution: tuple[int, int], material, ortho_scale: float,
-                sun: bool = True):
+                sun: bool = True, engine: str = "CYCLES"):
     """A thick slab with ``material`` seen from above by an orthographic camera ``ortho_scale`` wide, optionally
-    under a sun of strength π (a white Lambertian surface renders 1); returns (scene, slab)."""
+    under a sun of strength π (a white Lambertian surface renders 1), rendered by ``engine`` (CYCLES or EEVEE);
+    returns (scene, slab)."""
     bpy = _bpy()
     sc = reset_scene(samples, seed)
+    if engine == "EEVEE":
+        use_eevee(sc, samples)
     sc.render.resolution_x, sc.render.resolution_y = resolution
     slab = _box("slab", SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
     slab.data.materials.append(material() if callable(material) else material)
@@ -253,6 +275,8 @@ def _slab_scene(samples: int, seed: int, resolution: tuple[int, int], material, 
         sun_data = bpy.data.lights.new("sun", "SUN")
         sun_data.energy = math.pi
         sun_data.angle = 0.0
+        if hasattr(sun_data, "shadow_filter_radius"):  # EEVEE's shadow-map filtering (default 1) blurs the edge
+            sun_data.shadow_filter_radius = 0.0
         sc.collection.objects.link(bpy.data.objects.new("sun", sun_data))
     return sc, slab
 
@@ -303,7 +327,8 @@ def _half_plane(name: str, size: float, z: float):
 
 
 def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5, columns: int = 420,
-                rows: int = 16, samples: int = 256, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                rows: int = 16, samples: int = 256, seed: int = 0,
+                engine: str = "CYCLES") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exitance across a straight shadow edge (1 scene unit = 1 mm): a thick slab under a sun of strength π
     whose light is blocked over x < 0 by an occluder just above the surface, seen by an orthographic camera
     ``2 × half_width_mm`` wide, ``columns`` × ``rows`` pixels; a white Lambertian surface renders 1 on the lit side.
@@ -312,10 +337,17 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     reset, which frees every earlier datablock) is rendered too and subtracted per pixel.
     Returns (pixel centres x (columns,) mm, column means (3, columns), their noise (3, columns): the spread of the
     rows, which see the same x, over √rows).
+
+    ``engine="EEVEE"``: the frame is rendered by EEVEE (``samples`` anti-aliasing samples) and only its middle
+    half of rows is used: EEVEE's screen-space blur loses the samples that fall outside the frame, so the rows
+    near the top and bottom render up to ~30 % less light just outside the edge (measured, radius 1 mm at
+    0.05 mm per pixel); keep the frame taller than the blur (``rows`` × pixel size ≳ 2 × Radius).
     """
     bpy = _bpy()
-    sc, slab = _slab_scene(samples, seed, (columns, rows), make_material, 2.0 * half_width_mm)
-    _half_plane("occluder", 4.0 * SLAB_SIZE, 1e-4)
+    if engine not in OCCLUDER_Z:
+        raise ValueError(f"engine must be one of {', '.join(OCCLUDER_Z)}, got {engine!r}")
+    sc, slab = _slab_scene(samples, seed, (columns, rows), make_material, 2.0 * half_width_mm, engine=engine)
+    _half_plane("occluder", 4.0 * SLAB_SIZE, OCCLUDER_Z[engine])
     path = os.path.join(tempfile.mkdtemp(prefix="mls_edge_"), "edge.exr")
     sc.render.filepath = path
 
@@ -327,7 +359,10 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     if make_highlight is not None:
         slab.data.materials[0] = make_highlight()
         img = img - frame()
+    if engine == "EEVEE":
+        img = img[rows // 4: rows - rows // 4]
     cols = np.transpose(img, (2, 0, 1))  # (3, rows, columns)
+    rows = cols.shape[1]
     x = -half_width_mm + (np.arange(columns) + 0.5) * (2.0 * half_width_mm / columns)
     return x, cols.mean(axis=1), cols.std(axis=1, ddof=1) / math.sqrt(rows)
 
@@ -391,3 +426,20 @@ def specular_albedo(ior: float = 1.4, roughness: float = 0.4, samples: int = 102
     sc.render.filepath = path
     bpy.ops.render.render(write_still=True)
     return float(read_exr_mean(path).mean())
+
+
+def measure_baked_edge(bake_json: dict, engine: str = "EEVEE", half_width_mm: float = 4.0, columns: int = 64,
+                       rows: int = 64, samples: int = 32, roughness: float = 0.4, seed: int = 0):
+    """Render a baked Multilayer Skin material (as :func:`addon.nodes.skin_group.apply_to_material` builds it, both
+    Material Outputs included) across a straight shadow edge in ``engine``, its highlight subtracted (1 scene unit =
+    1 mm); returns :func:`render_edge`'s (x, E, noise). In EEVEE the material renders the group's EEVEE output."""
+    from ...nodes.skin_group import apply_to_material
+
+    def make():
+        mat = new_material("baked")
+        apply_to_material(mat, bake_json, None, roughness, 1.0)
+        return mat
+
+    ior = float((bake_json.get("lobes") or bake_json["eevee"]["lobes"])[0]["ior"])
+    return render_edge(make, lambda: specular_twin_material("highlight", ior, roughness), half_width_mm, columns,
+                       rows, samples, seed, engine=engine)
