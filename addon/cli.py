@@ -269,7 +269,8 @@ def _add_bake(sub) -> None:
     from .bake.bake import DEFAULT_FIT_TOLERANCE, DEFAULT_MAX_LOBES
     from .physics.models import BEST_MODEL
 
-    p = sub.add_parser("bake", help="fit Cycles random-walk values (Base Color, Radius) to a layered profile")
+    p = sub.add_parser("bake", help="fit Principled subsurface values (Base Color, Radius) for Cycles and EEVEE to "
+                                    "a layered profile")
     p.add_argument("--stack", metavar="FILE.toml", help="stack file (3 RGB channels, or wavelengths_nm)")
     add_skin_options(p)
     add_colour_options(p)
@@ -284,6 +285,7 @@ def _add_bake(sub) -> None:
     p.add_argument("--budget-de", type=float, default=1.0, help="ΔE2000 budget of --footprint-mm (1.0)")
     p.add_argument("--roughness", type=float, default=None, help="the skin surface's specular roughness, which sets "
                                                                   "the light entering (the preset's, else 0.4)")
+    p.add_argument("--engine", default="both", help="cycles | eevee | both (default: one material right in each)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_bake)
 
@@ -312,7 +314,7 @@ def _cmd_bake(args) -> int:
         roughness = float(preset.surface.get("roughness", 0.4)) if preset is not None else 0.4
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
                tolerance=args.tolerance, model=model, settings=settings, footprint_mm=args.footprint_mm,
-               roughness=roughness, **extra)
+               roughness=roughness, engine=args.engine, **extra)
     payload = res.to_json()
     if preset is not None:
         payload["preset"] = preset.name
@@ -324,8 +326,8 @@ def _cmd_bake(args) -> int:
                 f"ΔE {plan['predicted_delta_e']:.2f}); baked with the cheapest SSS model"]
 
     def table() -> str:
-        out = [f"Blender {res.blender_version} ({res.semantics}), {res.method}, {res.n_lobes} lobe(s), "
-               f"target model {res.model}, {res.timing_ms:.0f} ms"]
+        out = [f"Blender {res.blender_version} ({res.semantics}), {res.method or 'no Cycles lobes'}, "
+               f"{res.n_lobes} lobe(s), target model {res.model}, {res.timing_ms:.0f} ms"]
         for i, lobe in enumerate(res.lobes):
             out.append(f"lobe {i + 1}: weight {lobe['weight']:.3f}  Base Color "
                        + " ".join(f"{x:.4f}" for x in lobe["base_color"]) + "  Radius (mm) "
@@ -333,6 +335,14 @@ def _cmd_bake(args) -> int:
         for e, t, c in zip(res.fit_error, res.target_R_total, res.cycles_R_total):
             out.append(f"  {e['channel']}: target total {t:.4f} per entering flux, Cycles renders {c:.4f} "
                        f"(light entering {res.light_entering[0]:.4f}), max CDF error {e['max_cdf_error']:.3f}")
+        if res.eevee is not None:
+            lobe = res.eevee["lobes"][0]
+            out.append("EEVEE lobe: Base Color " + " ".join(f"{x:.4f}" for x in lobe["base_color"])
+                       + "  Radius (mm) " + " ".join(f"{x:.4g}" for x in lobe["radius_mm"])
+                       + f"  (table measured in {res.eevee['calibration_measured_in']})")
+            for e, t, c in zip(res.eevee["fit_error"], res.target_R_total, res.eevee["eevee_R_total"]):
+                out.append(f"  {e['channel']}: target total {t:.4f} per entering flux, EEVEE renders {c:.4f}, "
+                           f"max edge error {e['max_edge_error']:.3f}")
         out += [f"warning: {w}" for w in res.warnings]
         return "\n".join(out) + "\n"
 
@@ -345,7 +355,8 @@ def _add_render(sub) -> None:
     p = sub.add_parser("render", help="headless comparison renders (BRDF, dipole, multipole, reference, default)")
     add_skin_options(p)
     p.add_argument("--out", default="renders", metavar="DIR", help="output folder (default renders/)")
-    p.add_argument("--models", help="comma-separated subset of brdf,dipole,multipole,reference,default")
+    p.add_argument("--models", help="comma-separated, from brdf,dipole,multipole,reference,default (the default "
+                                          "set) and eevee (the product's bake rendered in EEVEE)")
     p.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
     p.add_argument("--samples", type=int)
     p.add_argument("--seed", type=int, default=0)

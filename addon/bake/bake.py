@@ -1,7 +1,8 @@
-"""Bake a layered profile into Cycles random-walk values (Base Color, Radius, …) for a Blender version.
+"""Bake a layered profile into Principled subsurface values (Base Color, Radius, …) for a Blender version.
 
 physics (target profile, RGB, mm) → :mod:`.fit` against the measured Cycles response
-(:mod:`.cycles_model`) → values per lobe, converted to the Blender version's semantics.
+(:mod:`.cycles_model`) → values per lobe, converted to the Blender version's semantics; and, for EEVEE,
+:mod:`.eevee_fit` against the measured EEVEE response (:mod:`.eevee_model`) → one lobe.
 Nothing here imports bpy; :mod:`nodes.skin_group` writes the result into a node group.
 """
 
@@ -19,12 +20,16 @@ from ..physics.profile import Profile, compute_profile
 from ..skin.colour_pipeline import rgb_weights
 from ..skin.spectral_profile import ColourSettings, skin_profile, to_rgb_profile
 from .cycles_model import METHODS, calibration, calibration_for, semantics, to_version
+from .eevee_fit import EeveeFit, fit_eevee
+from .eevee_model import response_for
 from .fit import FitResult, comparison_radii, fit_lobes, profile_cdf
 
 DEFAULT_FIT_TOLERANCE = 0.03
 DEFAULT_MAX_LOBES = 3
 #: Radii (mm) of the fine grid the target CDF is integrated on.
 FINE_RADII = 480
+#: Render engines a bake can target; ``both`` writes one material that is right in each (the add-on's default).
+ENGINES = ("cycles", "eevee", "both")
 
 
 @dataclass
@@ -52,9 +57,22 @@ class BakeResult:
     light_entering: list[float] = field(default_factory=list)
     #: the surface the expectation counts: {"ior", "roughness", "specular_albedo", "counted"}
     surface: dict = field(default_factory=dict)
+    #: which engines the bake targets (:data:`ENGINES`)
+    engine: str = "cycles"
+    #: the EEVEE lobe and its fit (see :func:`eevee_part`), where ``engine`` includes EEVEE
+    eevee: dict | None = None
+    eevee_fit: EeveeFit | None = field(default=None, repr=False)
 
     def to_json(self) -> dict:
-        return {
+        out = {"engine": self.engine}
+        if self.eevee is not None:
+            out["eevee"] = self.eevee
+        if self.engine == "eevee":  # no Cycles lobes: only what describes the target and the EEVEE lobe
+            return {**out, "blender_version": self.blender_version, "target_R_total": self.target_R_total,
+                    "warnings": self.warnings, "model": self.model, "footprint_mm": self.footprint_mm,
+                    "light_entering": self.light_entering, "surface": self.surface, "timing_ms": self.timing_ms,
+                    "lobes": []}
+        return {**out,
             "blender_version": self.blender_version,
             "method": self.method,
             "lobes": self.lobes,
@@ -159,8 +177,9 @@ def surface_shares(meta: dict, ior: float, roughness: float) -> tuple[float, flo
 def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None = None,
          max_lobes: int = DEFAULT_MAX_LOBES, tolerance: float = DEFAULT_FIT_TOLERANCE, model: str = BEST_MODEL,
          settings: ColourSettings | None = None, min_lobes: int = 1, footprint_mm: float | None = None,
-         profile_tolerance: float = DEFAULT_TOLERANCE, roughness: float = 0.4) -> BakeResult:
-    """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``).
+         profile_tolerance: float = DEFAULT_TOLERANCE, roughness: float = 0.4, engine: str = "cycles") -> BakeResult:
+    """Fit Cycles lobes to ``source`` (a :class:`Stack` or :class:`SkinParameters`, per ``kind``), and with
+    ``engine`` "eevee" or "both" an EEVEE lobe (:func:`eevee_part`); "eevee" alone fits no Cycles lobes.
 
     ``roughness``: the skin surface's (the group's Roughness input). ``cycles_R_total`` is what the group renders
     with its specular layer on, per unit incident flux of a normal beam seen along the normal: target × light
@@ -183,6 +202,8 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
         raise InputError(f"must be finite mm per pixel > 0, got {footprint_mm!r}", where="--footprint-mm")
     if isinstance(roughness, bool) or not (isinstance(roughness, (int, float)) and 0.0 <= roughness <= 1.0):
         raise InputError(f"must be in 0–1, got {roughness!r}", where="--roughness")
+    if engine not in ENGINES:
+        raise InputError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}", where="--engine")
     target, warnings = rgb_target(source, kind, model, settings, profile_tolerance=profile_tolerance)
     totals = target.R_total
     if np.any(totals <= 0):
@@ -191,6 +212,14 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     ior = float(source.eta if kind == "skin" else source.layers[0].eta)
     # one table file: its surface (IOR, roughness, specular level) is the same for both methods
     entering, fit_scale, render_scale = surface_shares(cal[method or METHODS[0]].meta, ior, float(roughness))
+    rough = float(roughness)
+    eevee, efit = (eevee_part(target, sem.version, ior, rough, footprint_mm, warnings) if engine != "cycles"
+                   else (None, None))
+    if engine == "eevee":
+        return BakeResult(f"{sem.version[0]}.{sem.version[1]}", "", [], [], [float(x) for x in totals], [],
+                          warnings, model, sem.name, 0, (time.perf_counter() - t0) * 1e3, None, target, [],
+                          footprint_mm, "", eevee["light_entering"], _surface(ior, rough, eevee["light_entering"][0]),
+                          engine, eevee, efit)
     m, fit, score, radii = search_lobes(target, method, max_lobes, tolerance, min_lobes, footprint_mm, cal,
                                         fit_scale)
     if score > tolerance:
@@ -211,11 +240,53 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
                       "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
     errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
                "total_error": float(fit.total_error[c])} for c in range(3)]
-    surface = {"ior": ior, "roughness": float(roughness), "specular_albedo": 1.0 - entering,
-               "counted": "target (per unit flux entering) × light entering (1 − the rough surface's albedo at normal "
-                          "incidence); the group's specular layer takes that share where the camera ray meets it"}
+    surface = _surface(ior, float(roughness), entering)
     return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
                       [float(x) * render_scale for x in fit.cycles_total], [float(x) for x in totals], errors,
                       warnings, model, sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,
                       [float(radii.min()), float(radii.max())], footprint_mm,
-                      str(cal[m].meta.get("blender_version", "?")), [entering] * 3, surface)
+                      str(cal[m].meta.get("blender_version", "?")), [entering] * 3, surface, engine, eevee, efit)
+
+
+def _surface(ior: float, roughness: float, entering: float) -> dict:
+    return {"ior": ior, "roughness": roughness, "specular_albedo": 1.0 - entering,
+            "counted": "target (per unit flux entering) × light entering (1 − the rough surface's albedo at normal "
+                       "incidence); the group's specular layer takes that share where the camera ray meets it"}
+
+
+def eevee_part(target: Profile, version: tuple[int, int], ior: float, roughness: float,
+               footprint_mm: float | None, warnings: list[str]) -> tuple[dict, EeveeFit]:
+    """The EEVEE lobe of a bake: one Principled lobe fitted to ``target`` across a shadow edge against the EEVEE
+    response measured in the newest Blender not newer than ``version`` (:func:`.eevee_model.response_for`).
+
+    Returns the bake JSON's ``eevee`` object — ``lobes`` (one), ``eevee_R_total`` (what EEVEE renders lit, per unit
+    incident flux, specular layer's share taken, like ``cycles_R_total``), ``fit_error`` (per channel
+    ``max_edge_error``: the largest misplaced share of the channel's light across a shadow edge, and
+    ``total_error``), ``fit_edge_range_mm``, ``calibration_measured_in``, ``light_entering`` — and the fit. Notes
+    (unreachable totals, a table from another version, what EEVEE cannot follow) go to ``warnings``.
+    """
+    resp, exact = response_for(version)
+    entering, fit_scale, render_scale = surface_shares(resp.meta, ior, roughness)
+    totals = target.R_total * fit_scale
+    efit = fit_eevee(resp, target.r_mm, target.R * fit_scale, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
+    measured_in = str(resp.meta.get("blender_version", "?"))
+    if not exact:
+        warnings.append(f"EEVEE: no response measured for Blender {version[0]}.{version[1]} or older; fitted "
+                        f"against {measured_in}'s")
+    for c, name in enumerate("RGB"):
+        if not efit.reachable[c]:
+            warnings.append(f"EEVEE channel {name}: target total {totals[c]:.4f} is outside what EEVEE renders "
+                            f"(up to {resp.total.max():.3f}); baked the nearest reachable value")
+    warnings.append("EEVEE blurs in screen space: no blur where the largest Radius covers one pixel or less, "
+                    "none across objects, and backlit thin parts need the material's Subsurface Translucency")
+    part = {
+        "lobes": [{"weight": 1.0, "base_color": [float(v) for v in efit.albedo],
+                   "radius_mm": [float(v) for v in efit.radius_mm], "ior": ior, "anisotropy": 0.0}],
+        "eevee_R_total": [float(v) * render_scale for v in efit.total],
+        "fit_error": [{"channel": "RGB"[c], "max_edge_error": float(efit.max_edge_error[c]),
+                       "total_error": float(efit.total_error[c])} for c in range(3)],
+        "fit_edge_range_mm": [float(np.abs(efit.x_mm).min()), float(np.abs(efit.x_mm).max())],
+        "calibration_measured_in": measured_in,
+        "light_entering": [entering] * 3,
+    }
+    return part, efit

@@ -30,7 +30,7 @@ def map_to_value(base: float, m, span: float, key: str) -> np.ndarray:
 class Lookup:
     key: str  # "melanin" or "hemoglobin"
     x: np.ndarray  # (P,) map values
-    color_ratio: np.ndarray  # (P, lobes, 3)
+    color_ratio: np.ndarray  # (P, lobes, 3): the Cycles lobes, then the EEVEE lobe where the bake has one
     radius_ratio: np.ndarray  # (P, lobes, 3)
     span: float
 
@@ -44,7 +44,9 @@ class Lookup:
 
 
 def _values(res: BakeResult) -> tuple[np.ndarray, np.ndarray]:
-    return (np.array([lobe["base_color"] for lobe in res.lobes]), np.array([lobe["radius_mm"] for lobe in res.lobes]))
+    """Base Colors and Radii (lobes, 3) of the Cycles lobes, then the EEVEE lobe where the bake has one."""
+    lobes = res.lobes + (res.eevee["lobes"] if res.eevee else [])
+    return (np.array([lobe["base_color"] for lobe in lobes]), np.array([lobe["radius_mm"] for lobe in lobes]))
 
 
 def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int = DEFAULT_POINTS,
@@ -62,9 +64,10 @@ def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int
 
 
 def _bake_like(params: SkinParameters, base: BakeResult, **bake_kw) -> BakeResult:
-    """Bake with the same method and number of lobes as ``base``."""
-    n = len(base.lobes)
-    return bake(params, "skin", method=_method(base), max_lobes=n, min_lobes=n, tolerance=1.0, **bake_kw)
+    """Bake with the same engines, method and number of lobes as ``base``."""
+    n = max(len(base.lobes), 1)
+    return bake(params, "skin", method=_method(base), max_lobes=n, min_lobes=n, tolerance=1.0, engine=base.engine,
+                **bake_kw)
 
 
 def _method(res: BakeResult) -> str:

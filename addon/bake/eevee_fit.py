@@ -1,0 +1,79 @@
+"""Fit EEVEE's Principled subsurface (one lobe: Base Color and Radius per channel) to a layered target profile.
+
+EEVEE renders one subsurface closure per pixel as a screen-space blur, so its lobe is fitted in the domain it can be
+measured in: the exitance across a straight shadow edge (:mod:`addon.physics.edge_response`). Per channel the
+target edge is E_t(x) = ∫ R_t(|p − q|) dq over the lit half-plane; the lobe renders T(A_c) · S(x / r_c; ρ_c)
+(:mod:`.eevee_model`). The Base Colors follow from the totals (T(A_c) = the target's, which fixes ρ_c = A_c / max A);
+each Radius then minimises the largest |E − E_t| / T_t over points on both sides of the edge, from where the target
+has 0.5 % of its light left in the shadow to ``x_in``. The error reported is that maximum (0.05 = 5 % of the
+channel's light misplaced at worst) and the relative error of the total.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from ..physics.edge_response import edge_exitance
+from .eevee_model import EeveeResponse
+
+#: Share of the target's light left in the shadow at the outermost compared point.
+TAIL = 0.005
+#: Compared points per side of the edge.
+N_POINTS = 14
+
+
+@dataclass
+class EeveeFit:
+    albedo: np.ndarray  # (3,) Base Color
+    radius_mm: np.ndarray  # (3,)
+    total: np.ndarray  # (3,) what EEVEE renders lit, in the table's units
+    max_edge_error: np.ndarray  # (3,)
+    total_error: np.ndarray  # (3,)
+    reachable: np.ndarray  # (3,) bool
+    x_mm: np.ndarray  # (3, 2 N_POINTS) where the edges were compared
+    target_edge: np.ndarray  # (3, 2 N_POINTS)
+    fitted_edge: np.ndarray  # (3, 2 N_POINTS)
+
+
+def comparison_points(r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray, x_min_mm: float = 0.0) -> np.ndarray:
+    """Per channel, ±N_POINTS log-spaced distances from the edge (mm): out to where the target's shadow side holds
+    ``TAIL`` of its light, in to 1/300 of that or ``x_min_mm`` (half a pixel of the shot), whichever is larger."""
+    probe = -np.geomspace(1e-4, max(float(r_mm[-1]), 1e-3), 400)[::-1]  # shadow side, far to near
+    E = edge_exitance(r_mm, R, R_total, probe) / R_total[:, None]
+    out = np.zeros((R.shape[0], 2 * N_POINTS))
+    for c in range(R.shape[0]):
+        far = float(-probe[np.argmax(E[c] >= TAIL)]) if np.any(E[c] >= TAIL) else float(-probe[-1])
+        near = max(far / 300.0, x_min_mm, 1e-5)
+        d = np.geomspace(near, max(far, 2 * near), N_POINTS)
+        out[c] = np.concatenate([-d[::-1], d])
+    return out
+
+
+def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray,
+              x_min_mm: float = 0.0) -> EeveeFit:
+    """One EEVEE lobe for the target profile R (3, Nr) on ``r_mm`` with totals ``R_total`` (3,), all in the
+    table's units (per unit irradiance, the specular layer's share taken)."""
+    x = comparison_points(r_mm, R, R_total, x_min_mm)
+    target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
+    picks = [resp.albedo_for_total(float(t)) for t in R_total]
+    A = np.array([p[0] for p in picks])
+    reachable = np.array([p[1] for p in picks])
+    rho = A / max(float(A.max()), 1e-12)
+    T = resp.total_at(A)
+    radius = np.zeros(3)
+    fitted = np.zeros_like(target)
+    for c in range(3):
+        def err(log_r, c=c):
+            return float(np.max(np.abs(T[c] * resp.shape_at(rho[c], x[c] / np.exp(log_r)) - target[c])))
+
+        grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
+        i = int(np.argmin([err(g) for g in grid]))
+        res = optimize.minimize_scalar(err, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+                                       method="bounded", options={"xatol": 1e-4})
+        radius[c] = float(np.exp(res.x))
+        fitted[c] = T[c] * resp.shape_at(rho[c], x[c] / radius[c])
+    worst = np.max(np.abs(fitted - target), axis=1) / R_total
+    return EeveeFit(A, radius, T, worst, T / R_total - 1, reachable, x, target, fitted)
