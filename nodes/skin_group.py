@@ -33,8 +33,9 @@ def _bpy():
     return bpy
 
 
-def ensure_interface(ng) -> None:
-    """Create missing interface sockets (never removes or renames the user's links)."""
+def ensure_interface(ng, eevee: bool = False) -> None:
+    """Create missing interface sockets (never removes or renames the user's links); ``eevee``: also the "EEVEE"
+    shader output."""
     have = {(item.name, item.in_out) for item in ng.interface.items_tree if item.item_type == "SOCKET"}
     for name, stype, default, lo, hi, desc in INPUTS:
         if (name, "INPUT") not in have:
@@ -50,7 +51,11 @@ def ensure_interface(ng) -> None:
             except (AttributeError, TypeError):  # a Blender whose interface sockets have no subtype
                 pass
     if ("Shader", "OUTPUT") not in have:
-        ng.interface.new_socket(name="Shader", in_out="OUTPUT", socket_type="NodeSocketShader")
+        ng.interface.new_socket(name="Shader", in_out="OUTPUT", socket_type="NodeSocketShader",
+                                description="Cycles (and every engine without its own Material Output)")
+    if eevee and ("EEVEE", "OUTPUT") not in have:
+        ng.interface.new_socket(name="EEVEE", in_out="OUTPUT", socket_type="NodeSocketShader",
+                                description="EEVEE's lobe, fitted to EEVEE's measured screen-space blur")
 
 
 def group_name(material) -> str:
@@ -103,13 +108,78 @@ def _curve_node(nodes, x: np.ndarray, y: np.ndarray, label: str, loc):
     return node
 
 
+def _lobe(nodes, links, gin, lobe: dict, j: int, method: str | None, lookups: dict | None, label: str):
+    """One Principled BSDF lobe (index ``j`` into the lookups' lobe axis) with its colour, radius and map curves;
+    returns the BSDF node. ``method`` None: leave the subsurface method at its default (EEVEE ignores it)."""
+    y0 = -j * 700
+    bsdf = nodes.new("ShaderNodeBsdfPrincipled")
+    bsdf[TAG] = True
+    bsdf.location = (300, y0)
+    bsdf.label = label
+    if method:
+        bsdf.subsurface_method = method
+    _input(bsdf, "Subsurface Weight").default_value = 1.0
+    _input(bsdf, "Subsurface Scale").default_value = 1.0
+    _input(bsdf, "IOR").default_value = lobe["ior"]
+    _input(bsdf, "Subsurface IOR").default_value = lobe["ior"]
+    _input(bsdf, "Subsurface Anisotropy").default_value = lobe["anisotropy"]
+    links.new(gin.outputs["Roughness"], _input(bsdf, "Roughness"))
+    links.new(gin.outputs["Normal"], _input(bsdf, "Normal"))
+    color = nodes.new("ShaderNodeRGB")
+    color[TAG] = True
+    color.location = (-700, y0)
+    color.outputs[0].default_value = (*lobe["base_color"], 1.0)
+    radius = nodes.new("ShaderNodeCombineXYZ")
+    radius[TAG] = True
+    radius.location = (-700, y0 - 200)
+    for k, axis in enumerate("XYZ"):
+        radius.inputs[axis].default_value = lobe["radius_mm"][k]
+    col_out, rad_out = color.outputs[0], radius.outputs[0]
+    for i, (key, lk) in enumerate(sorted((lookups or {}).items())):
+        map_in = gin.outputs["Melanin Map" if key == "melanin" else "Hemoglobin Map"]
+        x = np.asarray(lk["x"])
+        for kind, src in (("color", col_out), ("radius", rad_out)):
+            ratios = np.asarray(lk[f"{kind}_ratio"])[:, j, :]
+            curve = _curve_node(nodes, x, ratios, f"{key} → {kind} (lobe {j + 1})",
+                                (-450 + 150 * i, y0 - (0 if kind == "color" else 250)))
+            comb = nodes.new("ShaderNodeCombineColor")
+            comb[TAG] = True
+            comb.location = (curve.location[0] - 150, curve.location[1])
+            for ch in ("Red", "Green", "Blue"):
+                links.new(map_in, comb.inputs[ch])
+            links.new(comb.outputs[0], curve.inputs["Color"])
+            mul = nodes.new("ShaderNodeVectorMath")
+            mul[TAG] = True
+            mul.operation = "MULTIPLY"
+            mul.location = (curve.location[0] + 100, curve.location[1] - 80)
+            links.new(src, mul.inputs[0])
+            links.new(curve.outputs[0], mul.inputs[1])
+            if kind == "color":
+                col_out = mul.outputs[0]
+            else:
+                rad_out = mul.outputs[0]
+    to_units = nodes.new("ShaderNodeVectorMath")
+    to_units[TAG] = True
+    to_units.operation = "DIVIDE"
+    to_units.location = (100, y0 - 250)
+    links.new(rad_out, to_units.inputs[0])
+    links.new(gin.outputs["mm per Unit"], to_units.inputs[1])
+    links.new(col_out, _input(bsdf, "Base Color"))
+    links.new(to_units.outputs[0], _input(bsdf, "Subsurface Radius"))
+    return bsdf
+
+
 def build_group(bake: dict, lookups: dict | None = None, roughness: float = 0.4, ng=None):
-    """Create (or rebuild in place) the group for ``bake`` (the JSON of :class:`addon.bake.BakeResult`)."""
+    """Create (or rebuild in place) the group for ``bake`` (the JSON of :class:`addon.bake.BakeResult`).
+
+    The "Shader" output mixes the Cycles lobes; a bake with an ``eevee`` part also feeds the "EEVEE" output from
+    its own lobe (lobe index len(lobes) in the lookups). A bake for EEVEE alone feeds both outputs from that lobe.
+    """
     bpy = _bpy()
     if ng is None:
         ng = bpy.data.node_groups.new(GROUP_NAME, "ShaderNodeTree")
     ng[TAG] = True
-    ensure_interface(ng)
+    ensure_interface(ng, eevee="eevee" in bake)
     nodes, links = ng.nodes, ng.links
     for node in [n for n in nodes if n.get(TAG)]:
         nodes.remove(node)
@@ -118,78 +188,35 @@ def build_group(bake: dict, lookups: dict | None = None, roughness: float = 0.4,
     for n in (gin, gout):
         n[TAG] = True
     gin.location, gout.location = (-1200, 0), (900, 0)
-    method = bake["method"]
+    method = bake.get("method")
     shaders = []
     for j, lobe in enumerate(bake["lobes"]):
-        y0 = -j * 700
-        bsdf = nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf[TAG] = True
-        bsdf.location = (300, y0)
-        bsdf.label = f"lobe {j + 1} (weight {lobe['weight']:.3f})"
-        bsdf.subsurface_method = method
-        _input(bsdf, "Subsurface Weight").default_value = 1.0
-        _input(bsdf, "Subsurface Scale").default_value = 1.0
-        _input(bsdf, "IOR").default_value = lobe["ior"]
-        _input(bsdf, "Subsurface IOR").default_value = lobe["ior"]
-        _input(bsdf, "Subsurface Anisotropy").default_value = lobe["anisotropy"]
-        links.new(gin.outputs["Roughness"], _input(bsdf, "Roughness"))
-        links.new(gin.outputs["Normal"], _input(bsdf, "Normal"))
-        color = nodes.new("ShaderNodeRGB")
-        color[TAG] = True
-        color.location = (-700, y0)
-        color.outputs[0].default_value = (*lobe["base_color"], 1.0)
-        radius = nodes.new("ShaderNodeCombineXYZ")
-        radius[TAG] = True
-        radius.location = (-700, y0 - 200)
-        for k, axis in enumerate("XYZ"):
-            radius.inputs[axis].default_value = lobe["radius_mm"][k]
-        col_out, rad_out = color.outputs[0], radius.outputs[0]
-        for i, (key, lk) in enumerate(sorted((lookups or {}).items())):
-            map_in = gin.outputs["Melanin Map" if key == "melanin" else "Hemoglobin Map"]
-            x = np.asarray(lk["x"])
-            for kind, src in (("color", col_out), ("radius", rad_out)):
-                ratios = np.asarray(lk[f"{kind}_ratio"])[:, j, :]
-                curve = _curve_node(nodes, x, ratios, f"{key} → {kind} (lobe {j + 1})",
-                                    (-450 + 150 * i, y0 - (0 if kind == "color" else 250)))
-                comb = nodes.new("ShaderNodeCombineColor")
-                comb[TAG] = True
-                comb.location = (curve.location[0] - 150, curve.location[1])
-                for ch in ("Red", "Green", "Blue"):
-                    links.new(map_in, comb.inputs[ch])
-                links.new(comb.outputs[0], curve.inputs["Color"])
-                mul = nodes.new("ShaderNodeVectorMath")
-                mul[TAG] = True
-                mul.operation = "MULTIPLY"
-                mul.location = (curve.location[0] + 100, curve.location[1] - 80)
-                links.new(src, mul.inputs[0])
-                links.new(curve.outputs[0], mul.inputs[1])
-                if kind == "color":
-                    col_out = mul.outputs[0]
-                else:
-                    rad_out = mul.outputs[0]
-        to_units = nodes.new("ShaderNodeVectorMath")
-        to_units[TAG] = True
-        to_units.operation = "DIVIDE"
-        to_units.location = (100, y0 - 250)
-        links.new(rad_out, to_units.inputs[0])
-        links.new(gin.outputs["mm per Unit"], to_units.inputs[1])
-        links.new(col_out, _input(bsdf, "Base Color"))
-        links.new(to_units.outputs[0], _input(bsdf, "Subsurface Radius"))
+        bsdf = _lobe(nodes, links, gin, lobe, j, method, lookups, f"lobe {j + 1} (weight {lobe['weight']:.3f})")
         shaders.append((lobe["weight"], bsdf.outputs[0]))
-    acc_w, acc = shaders[0]
-    for j, (w, out) in enumerate(shaders[1:], start=1):
-        mix = nodes.new("ShaderNodeMixShader")
-        mix[TAG] = True
-        mix.location = (600, -j * 300)
-        mix.inputs["Fac"].default_value = w / (acc_w + w)
-        links.new(acc, mix.inputs[1])
-        links.new(out, mix.inputs[2])
-        acc, acc_w = mix.outputs[0], acc_w + w
+    eevee_out = None
+    if "eevee" in bake:
+        n = len(bake["lobes"])
+        eevee_out = _lobe(nodes, links, gin, bake["eevee"]["lobes"][0], n, None, lookups, "EEVEE lobe").outputs[0]
+        links.new(eevee_out, gout.inputs["EEVEE"])
+    if shaders:
+        acc_w, acc = shaders[0]
+        for j, (w, out) in enumerate(shaders[1:], start=1):
+            mix = nodes.new("ShaderNodeMixShader")
+            mix[TAG] = True
+            mix.location = (600, -j * 300)
+            mix.inputs["Fac"].default_value = w / (acc_w + w)
+            links.new(acc, mix.inputs[1])
+            links.new(out, mix.inputs[2])
+            acc, acc_w = mix.outputs[0], acc_w + w
+    else:
+        acc = eevee_out
     links.new(acc, gout.inputs["Shader"])
+    if eevee_out is None and "EEVEE" in gout.inputs:  # a Cycles-only re-bake of a group made for both: EEVEE gets
+        links.new(acc, gout.inputs["EEVEE"])  # the Cycles lobes rather than nothing (black)
     for item in ng.interface.items_tree:
         if item.item_type == "SOCKET" and item.name == "Roughness":
             item.default_value = roughness
-    ng["mls_bake"] = str(bake.get("method", ""))
+    ng["mls_bake"] = str(bake.get("method", "") or bake.get("engine", ""))
     return ng
 
 
@@ -226,7 +253,8 @@ def apply_to_material(material, bake: dict, lookups: dict | None = None, roughne
     if mm_per_unit is not None:
         node.inputs["mm per Unit"].default_value = mm_per_unit
     node.inputs["Roughness"].default_value = roughness
-    out = next((n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output), None)
+    out = next((n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output
+                and n.target != "EEVEE"), None)  # (each target has its own active output)
     if out is None:
         out = nt.nodes.new("ShaderNodeOutputMaterial")
     if created or not out.inputs["Surface"].is_linked:
@@ -236,7 +264,26 @@ def apply_to_material(material, bake: dict, lookups: dict | None = None, roughne
                 notes.append(f"Material Output ▸ Surface was '{prev.name}'; it is now the Multilayer Skin group "
                              f"('{prev.name}' is kept in the material, unlinked)")
         nt.links.new(node.outputs["Shader"], out.inputs["Surface"])
+    if "eevee" in bake:
+        eevee_output(nt, node)
     return node
+
+
+EEVEE_OUTPUT = "Material Output (EEVEE)"
+
+
+def eevee_output(nt, node):
+    """The material's EEVEE-only Material Output (made once, target EEVEE) fed by the group's "EEVEE" output: EEVEE
+    renders it and every other engine keeps the output it had (Blender prefers an output whose target matches)."""
+    out = next((n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.target == "EEVEE"), None)
+    if out is None:
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        out.name = out.label = EEVEE_OUTPUT
+        out.target = "EEVEE"
+        out.location = (node.location[0] + 300, node.location[1] - 250)
+    if not out.inputs["Surface"].is_linked or out.inputs["Surface"].links[0].from_node == node:
+        nt.links.new(node.outputs["EEVEE"], out.inputs["Surface"])
+    return out
 
 
 def scene_mm_per_unit(scene) -> float:

@@ -19,7 +19,7 @@ def parameter_hash(settings) -> str:
     from ..skin.parameters import PARAMETER_RANGES
 
     keys = ["preset", "dermis_semi_infinite", "dermis_mm", *(k for k in PARAMETER_RANGES if k != "dermis_mm"),
-            "tolerance", "max_lobes", "model", "method", "target_version", "roughness", "footprint_mm"]
+            "tolerance", "max_lobes", "model", "method", "target_version", "roughness", "footprint_mm", "engine"]
     data = {k: getattr(settings, k) for k in keys}
     return hashlib.sha1(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -80,6 +80,7 @@ class BakeInputs:
     roughness: float
     hash: str
     footprint_mm: float | None = None  # fit only what pixels of this size resolve (None: the whole profile)
+    engine: str = "both"  # cycles | eevee | both (addon.bake.bake.ENGINES)
 
 
 def bake_inputs(material, lookups: bool = True, scene=None) -> BakeInputs:
@@ -92,7 +93,8 @@ def bake_inputs(material, lookups: bool = True, scene=None) -> BakeInputs:
     mmpu = scene_mm_per_unit(scene) if s.use_scene_units else s.mm_per_unit
     return BakeInputs(material.name, kind, source, None if s.method == "AUTO" else s.method, s.max_lobes,
                       s.tolerance, target_version(s), s.model, working_space(), lookups and kind == "skin", mmpu,
-                      s.roughness, parameter_hash(s), s.footprint_mm if s.footprint_mm > 0 else None)
+                      s.roughness, parameter_hash(s), s.footprint_mm if s.footprint_mm > 0 else None,
+                      s.engine.lower())
 
 
 @dataclass
@@ -112,7 +114,8 @@ def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
     kw = {"blender_version": inp.blender_version, "model": inp.model,
           "settings": ColourSettings(working_space=inp.working_space), "footprint_mm": inp.footprint_mm,
           "roughness": inp.roughness}
-    res = bake(inp.source, inp.kind, method=inp.method, max_lobes=inp.max_lobes, tolerance=inp.tolerance, **kw)
+    res = bake(inp.source, inp.kind, method=inp.method, max_lobes=inp.max_lobes, tolerance=inp.tolerance,
+               engine=inp.engine, **kw)
     lk_json = None
     if inp.lookups:
         lk_json = {}

@@ -37,8 +37,8 @@ def _draw_colour(box, s) -> None:
     col.label(text="0.5 = this preset, 0 = ¼×, 1 = 4× (×2 per 0.25)")
 
 
-#: Render engines whose materials the panels apply to (Cycles is what the bake targets; EEVEE reads the same
-#: Principled inputs with its own approximation, and the panel says so). Workbench gets no panel.
+#: Render engines whose materials the panels apply to (the bake fits Cycles, EEVEE or both, and the panel says which
+#: the material is right in). Workbench gets no panel.
 COMPAT_ENGINES = {"CYCLES", "BLENDER_EEVEE", "BLENDER_EEVEE_NEXT"}
 
 
@@ -65,6 +65,16 @@ def _busy_row(layout, material) -> bool:
     return True
 
 
+def engine_note(targets: str, scene_engine: str) -> str:
+    """What the panel says when the scene's engine is not one the material is baked for ("" when it is)."""
+    eevee = scene_engine.startswith("BLENDER_EEVEE")
+    if targets == "CYCLES" and eevee:
+        return "Baked for Cycles only: EEVEE reads these values its own way (set Render Engines to Cycles + EEVEE)"
+    if targets == "EEVEE" and scene_engine == "CYCLES":
+        return "Baked for EEVEE only: Cycles renders the EEVEE lobe (set Render Engines to Cycles + EEVEE)"
+    return ""
+
+
 def draw_header(layout, context) -> None:
     """The parent panel: engine note, presets, the worker's progress, the main buttons."""
     mat = active_material(context)
@@ -72,8 +82,9 @@ def draw_header(layout, context) -> None:
     if s is None:
         layout.label(text="No material")
         return
-    if context.scene.render.engine != "CYCLES":
-        layout.label(text="Baked for Cycles; EEVEE renders its own approximation", icon="INFO")
+    note = engine_note(s.engine, context.scene.render.engine)
+    if note:
+        layout.label(text=note, icon="INFO")
     row = layout.row(align=True)
     row.menu("MLS_MT_presets", text=s.preset or "Presets")
     row.operator("multilayer_skin.preset_add", text="", icon="ADD")
@@ -119,8 +130,8 @@ def draw_surface(layout, s) -> None:
 
 
 def draw_bake(layout, s) -> None:
-    col = _column(layout, s, ("model", "method", "target_version", "max_lobes", "tolerance", "footprint_mm",
-                              "use_scene_units"))
+    col = _column(layout, s, ("engine", "model", "method", "target_version", "max_lobes", "tolerance",
+                              "footprint_mm", "use_scene_units"))
     _prop_unless(col, s, "mm_per_unit", s.use_scene_units)
     col.prop(s, "live_update")
     layout.operator("multilayer_skin.plan_shot", icon="CAMERA_DATA")
@@ -135,15 +146,25 @@ def draw_result(layout, s) -> None:
     except ValueError:
         layout.label(text="unreadable bake record", icon="ERROR")
         return
-    layout.label(text=f"{rec['method']}, {len(rec['lobes'])} lobe(s), Blender {rec['blender_version']}")
+    engines = {"cycles": "Cycles", "eevee": "EEVEE", "both": "Cycles + EEVEE"}.get(rec.get("engine", "cycles"))
+    if rec["lobes"]:
+        layout.label(text=f"Cycles: {rec['method']}, {len(rec['lobes'])} lobe(s), Blender {rec['blender_version']}")
+    else:
+        layout.label(text=f"{engines}, Blender {rec['blender_version']}")
     layout.prop(s, "swatch", text="Total reflectance")
     mmpu = rec.get("mm_per_unit", 1000.0)
-    for i, lobe in enumerate(rec["lobes"]):
+    eevee = rec.get("eevee")
+    named = [(f"Lobe {i + 1} (w {lobe['weight']:.2f})", lobe) for i, lobe in enumerate(rec["lobes"])]
+    for name, lobe in named + ([("EEVEE lobe", eevee["lobes"][0])] if eevee else []):
         r = lobe["radius_mm"]
-        layout.label(text=f"Lobe {i + 1} (w {lobe['weight']:.2f}): radius " + " / ".join(f"{x:.3g}" for x in r)
+        layout.label(text=f"{name}: radius " + " / ".join(f"{x:.3g}" for x in r)
                      + " mm = " + " / ".join(f"{x / mmpu:.3g}" for x in r) + " units")
-    layout.label(text="Fit error (max CDF): " + "  ".join(f"{e['channel']} {e['max_cdf_error']:.3f}"
-                                                          for e in rec["fit_error"]))
+    if rec["lobes"]:
+        layout.label(text="Cycles fit (max CDF error): " + "  ".join(f"{e['channel']} {e['max_cdf_error']:.3f}"
+                                                                     for e in rec["fit_error"]))
+    if eevee:
+        layout.label(text="EEVEE fit (max edge error): " + "  ".join(f"{e['channel']} {e['max_edge_error']:.3f}"
+                                                                     for e in eevee["fit_error"]))
     for w in rec.get("warnings", [])[:3]:
         layout.label(text=w, icon="INFO")
 

@@ -267,6 +267,13 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
     method: EnumProperty(name="Method", items=[("AUTO", "Best Fit", ""), ("RANDOM_WALK", "Random Walk", ""),
                                                ("RANDOM_WALK_SKIN", "Random Walk (Skin)", "")], default="AUTO")
     target_version: EnumProperty(name="Blender Semantics", items=VERSIONS, default="AUTO")
+    engine: EnumProperty(name="Render Engines",
+                         items=[("BOTH", "Cycles + EEVEE", "one material right in both: the group's Shader output "
+                                 "(Cycles lobes) and its EEVEE output (a lobe fitted to EEVEE's screen-space blur, "
+                                 "on a Material Output that targets EEVEE)"),
+                                ("CYCLES", "Cycles", "fit Cycles' random walk only"),
+                                ("EEVEE", "EEVEE", "fit EEVEE's screen-space subsurface only")],
+                         default="BOTH", update=_on_change)
     use_scene_units: BoolProperty(name="Use Scene Units", default=True,
                                   description="mm per unit from the scene's unit scale")
     mm_per_unit: FloatProperty(name="mm per Unit", default=1000.0, min=1e-6, max=1e9,
