@@ -40,13 +40,17 @@ from .image_io import read_image as _read
 from .image_io import write_exr
 from .image_io import write_png as _write_png
 
-MODELS = ("brdf", "dipole", "multipole", "reference", "default")
+#: What ``render`` draws unless ``--models`` says otherwise; ``eevee`` (the product's bake rendered in EEVEE, from
+#: the same material's EEVEE output) is on request: a CPU EEVEE frame costs its shader compilation (~20 s).
+DEFAULT_MODELS = ("brdf", "dipole", "multipole", "reference", "default")
+MODELS = DEFAULT_MODELS + ("eevee",)
 LABELS = {
     "brdf": "(1) BRDF only",
     "dipole": "(2) dipole bake",
     "multipole": "(3) product bake",
     "reference": "(4) layered volumes (reference)",
     "default": "(5) Random Walk (Skin), default radius",
+    "eevee": "(6) product bake in EEVEE",
 }
 #: Quality changes resolution and samples only: every quality renders the preset's own physics (its g, its index
 #: with a dielectric surface, the same specular layer on every model).
@@ -66,7 +70,7 @@ def check_seed(seed) -> int:
 
 
 def parse_models(text: str | None) -> list[str]:
-    models = [m.strip() for m in (text or ",".join(MODELS)).split(",") if m.strip()]
+    models = [m.strip() for m in (text or ",".join(DEFAULT_MODELS)).split(",") if m.strip()]
     bad = [m for m in models if m not in MODELS]
     if bad or not models:
         raise InputError(f"unknown model(s) {bad}; choose from {', '.join(MODELS)}", where="--models")
@@ -181,6 +185,11 @@ def closeup_metrics(out: Path, models: list[str], working_space: str, mm_per_pix
         res["models"][m] = {"delta_e_mean": mean, "delta_e_p95": p95,
                             "skin_mean": region_delta_e(img, ref, skin, scale, working_space)}
         _write_png(out / f"diff_{prefix}{m}.png", false_colour(de, skin))
+    if "eevee" in res["models"] and "multipole" in res["models"]:
+        img, cyc = _read(out / f"{prefix}eevee.exr"), _read(out / f"{prefix}multipole.exr")
+        res["models"]["eevee"]["vs_cycles_bake"] = {
+            "delta_e_mean": pixel_stats(delta_e_map(img, cyc, skin, scale, working_space), skin)[0],
+            "skin_mean": region_delta_e(img, cyc, skin, scale, working_space)}
     return res
 
 
@@ -254,6 +263,10 @@ def sheet_footer(metrics: dict, models: list[str]) -> list[str]:
             parts.append(f"shadow edge {100 * edge[m]['worst']:.1f} % of lit")
         if parts:
             lines.append(f"{LABELS[m]}: region dE2000 " + ", ".join(parts))
+    vs = metrics["models"].get("eevee", {}).get("vs_cycles_bake")
+    if vs and vs["delta_e_mean"] is not None:
+        lines.append(f"{LABELS['eevee']} vs (3) in Cycles: per-pixel dE2000 {vs['delta_e_mean']:.2f}; region "
+                     + ", ".join(f"{k} {v:.2f}" for k, v in vs["regions"].items() if v is not None))
     return lines
 
 
@@ -459,9 +472,12 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     r_lam = total_reflectance(spectral, bake_model)
     rgb_total = weights_for(lam, settings) @ r_lam
     bakes, targets = {}, {}
-    if "multipole" in models:
-        res = bake(spectral, "stack", max_lobes=1, settings=settings, model=bake_model, roughness=roughness)
-        bakes["multipole"], targets["multipole"] = res.to_json(), res.target
+    if "multipole" in models or "eevee" in models:  # one material for both engines, as the add-on bakes it
+        res = bake(spectral, "stack", max_lobes=1, settings=settings, model=bake_model, roughness=roughness,
+                   engine="both" if "eevee" in models else "cycles")
+        for name in {"multipole", "eevee"} & set(models):
+            bakes[name] = res.to_json()
+        targets["multipole"] = res.target
     if "dipole" in models:
         eq = homogeneous_equivalent(spectral)
         eq = type(eq)(eq.layers, eq.outside_eta, eq.below_eta, wavelengths_nm=spectral.wavelengths_nm)
@@ -498,8 +514,12 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             mat = S.diffuse_material("BRDF", rgb_total, roughness, params.eta)
         elif model == "default":
             mat = S.default_skin_material("Default skin", rgb_total, roughness, params.eta)
-        elif model in ("multipole", "dipole"):
+        elif model in ("multipole", "dipole", "eevee"):
             mat = S.baked_material(LABELS[model], bakes[model], roughness, mmpu)
+        if model == "eevee":
+            from .cycles_harness import use_eevee
+
+            use_eevee(sc, samples)
         if mat is not None:
             S.assign(mat, objs)  # every model keeps its specular layer: the skin's surface, the same for all
         elif model == "reference":
@@ -560,6 +580,13 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             d["delta_e_mean"], d["delta_e_p95"] = pixel_stats(de, lit)
             d["regions"] = {name: region_delta_e(img, ref, m, scale, working_space) for name, m in regions.items()}
             _write_png(out / f"diff_{model}.png", false_colour(de, lit))
+        if "eevee" in paths and "multipole" in paths:  # the same material in the two engines
+            img, cyc = _read(paths["eevee"][0]), _read(paths["multipole"][0])
+            de = delta_e_map(img, cyc, lit, scale, working_space)
+            mean, p95 = pixel_stats(de, lit)
+            metrics["models"]["eevee"]["vs_cycles_bake"] = {
+                "delta_e_mean": mean, "delta_e_p95": p95,
+                "regions": {name: region_delta_e(img, cyc, m, scale, working_space) for name, m in regions.items()}}
     if targets:
         profile_plot(out / "profile.png", targets, f"{preset_name or 'skin'}: baked target profiles")
     if edge_models:
@@ -634,6 +661,12 @@ def metrics_table(m: dict) -> str:
     if nf:
         out.append(f"| *noise floor of the reference* | {f2(nf.get('delta_e_mean'))} | {floor_regions} | {f2(cf)} | {f2(tf)} | "
                    f"{'—' if ef is None else f'{100 * ef:.1f}'} (render) | | |")
+    vs = m["models"].get("eevee", {}).get("vs_cycles_bake")
+    if vs:
+        out.append(f"\n(6) against (3), the same material in EEVEE and in Cycles: per-pixel ΔE2000 mean "
+                   f"{f2(vs['delta_e_mean'])}; " + ", ".join(f"{r} {f2(v)}" for r, v in vs["regions"].items())
+                   + f"; ear close-up {f2(close.get('eevee', {}).get('vs_cycles_bake', {}).get('skin_mean'))}, "
+                   f"terminator close-up {f2(term.get('eevee', {}).get('vs_cycles_bake', {}).get('skin_mean'))}.")
     out.append(f"\nTotal {m['total_s']} s for {m['resolution'][0]}×{m['resolution'][1]} px (close-up "
                f"{m.get('closeup', {}).get('resolution', ['—', '—'])[0]} px across about 25 mm; the terminator row of the ranking reads the terminator close-up).")
     rank = m.get("ranking", {})
