@@ -9,7 +9,8 @@ root of the real-Blender test (``MLS_TRIXIE_ROOT``, default /opt/mls-trixie; it 
 cp313 wheels are downloaded here with ``pip download --python-version 3.13`` and unpacked into the root
 (blender.md §8). Every version runs ``tests/matrix`` (register, bake for the running version, re-bake, the closed
 loop in that version's Cycles, unregister). ``--calibrate`` also measures the Cycles response table in each
-(``scripts/calibrate_cycles.py``) into ``addon/bake/data/cycles_calibration_<version>.json``.
+(``scripts/calibrate_cycles.py``) into ``addon/bake/data/cycles_calibration_<version>.json``; ``--calibrate-eevee``
+the EEVEE table (``scripts/calibrate_eevee.py``) into ``eevee_calibration_<version>.json``.
 """
 
 from __future__ import annotations
@@ -123,10 +124,11 @@ def run_tests(version: str) -> dict:
             "output": (res.stdout + res.stderr)[-4000:] if res.returncode else ""}
 
 
-def calibrate(version: str, samples: int) -> Path:
+def calibrate(version: str, samples: int, engine: str = "cycles") -> Path:
+    """Measure ``engine``'s (cycles or eevee) response table in ``version`` into ``<engine>_calibration_<v>.json``."""
     py = venv_python(version)
-    out = f"addon/bake/data/cycles_calibration_{version}.json"
-    res = subprocess.run([*py, str(tree_in(version) / "scripts" / "calibrate_cycles.py"), "--samples", str(samples),
+    out = f"addon/bake/data/{engine}_calibration_{version}.json"
+    res = subprocess.run([*py, str(tree_in(version) / "scripts" / f"calibrate_{engine}.py"), "--samples", str(samples),
                           "--out", str(tree_in(version) / out)], capture_output=True, text=True, timeout=3600)
     if res.returncode:
         raise SystemExit(f"calibration in {version} failed:\n{res.stderr[-3000:]}")
@@ -140,6 +142,8 @@ def main(argv=None) -> int:
     ap.add_argument("--versions", default=",".join(MATRIX))
     ap.add_argument("--calibrate", action="store_true", help="also measure the Cycles response table in each")
     ap.add_argument("--samples", type=int, default=4096, help="calibration samples (4096)")
+    ap.add_argument("--calibrate-eevee", action="store_true", help="also measure the EEVEE response table in each "
+                                                                    "(scripts/calibrate_eevee.py, 64 samples)")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args(argv)
     versions = [v.strip() for v in args.versions.split(",") if v.strip()]
@@ -151,6 +155,9 @@ def main(argv=None) -> int:
         if args.calibrate and v != "5.0":
             log(f"{v}: calibrating ({args.samples} samples)")
             log(f"{v}: wrote {calibrate(v, args.samples).relative_to(ROOT)}")
+        if args.calibrate_eevee and v != "5.0":
+            log(f"{v}: calibrating EEVEE")
+            log(f"{v}: wrote {calibrate(v, 64, 'eevee').relative_to(ROOT)}")
         row = run_tests(v)
         log(f"{v} (Blender {row['blender']}, Python {row['python']}): {row['summary']} in {row['seconds']} s")
         rows.append(row)

@@ -5,8 +5,10 @@ measured in: the exitance across a straight shadow edge (:mod:`addon.physics.edg
 target edge is E_t(x) = ∫ R_t(|p − q|) dq over the lit half-plane; the lobe renders T(A_c) · S(x / r_c; ρ_c)
 (:mod:`.eevee_model`). The Base Colors follow from the totals (T(A_c) = the target's, which fixes ρ_c = A_c / max A);
 each Radius then minimises the largest |E − E_t| / T_t over points on both sides of the edge, from where the target
-has 0.5 % of its light left in the shadow to ``x_in``. The error reported is that maximum (0.05 = 5 % of the
-channel's light misplaced at worst) and the relative error of the total.
+has 0.5 % of its light left in the shadow in to ``x_in``. The table resolves the edge to a pixel (0.025 Radius):
+nearer than ``RESOLVED`` Radius it holds the pixel's average, not the kernel, so a second pass moves ``x_in`` out
+to that distance at the first pass's Radius. The error reported is that maximum (0.05 = 5 % of the channel's light
+misplaced at worst) and the relative error of the total.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from .eevee_model import EeveeResponse
 TAIL = 0.005
 #: Compared points per side of the edge.
 N_POINTS = 14
+#: Nearest distance from the edge, in Radius, that the table resolves (1.5 of its 0.025-Radius pixels).
+RESOLVED = 0.0375
 
 
 @dataclass
@@ -56,24 +60,32 @@ def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.
               x_min_mm: float = 0.0) -> EeveeFit:
     """One EEVEE lobe for the target profile R (3, Nr) on ``r_mm`` with totals ``R_total`` (3,), all in the
     table's units (per unit irradiance, the specular layer's share taken)."""
-    x = comparison_points(r_mm, R, R_total, x_min_mm)
-    target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
     picks = [resp.albedo_for_total(float(t)) for t in R_total]
     A = np.array([p[0] for p in picks])
     reachable = np.array([p[1] for p in picks])
     rho = A / max(float(A.max()), 1e-12)
     T = resp.total_at(A)
     radius = np.zeros(3)
-    fitted = np.zeros_like(target)
-    for c in range(3):
-        def err(log_r, c=c):
-            return float(np.max(np.abs(T[c] * resp.shape_at(rho[c], x[c] / np.exp(log_r)) - target[c])))
-
-        grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
-        i = int(np.argmin([err(g) for g in grid]))
-        res = optimize.minimize_scalar(err, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
-                                       method="bounded", options={"xatol": 1e-4})
-        radius[c] = float(np.exp(res.x))
-        fitted[c] = T[c] * resp.shape_at(rho[c], x[c] / radius[c])
+    x = comparison_points(r_mm, R, R_total, x_min_mm)
+    for resolved in (False, True):
+        if resolved:  # compare only where the table resolves the kernel at the first pass's Radius
+            x = np.array([comparison_points(r_mm, R[c:c + 1], R_total[c:c + 1],
+                                            max(x_min_mm, RESOLVED * radius[c]))[0] for c in range(3)])
+        target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
+        for c in range(3):
+            radius[c] = _best_radius(resp, T[c], rho[c], x[c], target[c])
+    fitted = np.array([T[c] * resp.shape_at(rho[c], x[c] / radius[c]) for c in range(3)])
     worst = np.max(np.abs(fitted - target), axis=1) / R_total
     return EeveeFit(A, radius, T, worst, T / R_total - 1, reachable, x, target, fitted)
+
+
+def _best_radius(resp: EeveeResponse, T: float, rho: float, x: np.ndarray, target: np.ndarray) -> float:
+    """The Radius (mm) whose edge T · S(x / r; ρ) is nearest ``target`` in the largest difference."""
+    def err(log_r):
+        return float(np.max(np.abs(T * resp.shape_at(rho, x / np.exp(log_r)) - target)))
+
+    grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
+    i = int(np.argmin([err(g) for g in grid]))
+    res = optimize.minimize_scalar(err, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+                                   method="bounded", options={"xatol": 1e-4})
+    return float(np.exp(res.x))
