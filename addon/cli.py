@@ -125,13 +125,16 @@ def colour_settings(args):
 
 # --------------------------------------------------------------------------- profile
 def _add_profile(sub) -> None:
+    from .physics.models import BEST_MODEL
+
     p = sub.add_parser("profile", help="radial reflectance/transmittance profile of a stack, preset or skin")
     p.add_argument("--stack", metavar="FILE.toml", help="stack file (see README, stack files)")
     add_skin_options(p)
     add_colour_options(p)
     p.add_argument("--r-mm", metavar="R0,R1,…", help="radii in mm (default: 128 radii chosen by tolerance)")
-    p.add_argument("--model", default="multipole",
-                   help="multipole (default) | dipole | multipole-ad | pbd | pbd-ad | transport (best measured; see README)")
+    p.add_argument("--model", default=BEST_MODEL,
+                   help=f"{BEST_MODEL} (default: the best measured, see README) | multipole (the classic, fastest) | "
+                        "dipole | multipole-ad | pbd | pbd-ad")
     p.add_argument("--combine", default="aware", help="aware (default) | symmetric")
     p.add_argument("--tolerance", type=float, default=1e-4, help="relative error target of the totals (1e-4)")
     p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")

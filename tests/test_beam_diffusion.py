@@ -159,3 +159,23 @@ def test_random_stacks_are_finite():
         prof = compute_profile(stack, model="pbd")
         assert np.all(np.isfinite(prof.R)) and np.all(prof.R >= 0) and np.all(prof.T >= 0), trial
         assert np.all(prof.R_total + prof.T_total <= 1 + 1e-9), trial
+
+
+def test_collimated_transmission_is_the_unscattered_beam_in_every_model():
+    """Issue #13 defect 8: T_collimated is e^{−σt d} (1 − F) (σt unreduced, F the normal Fresnel loss at the
+    bottom face) in pbd, pbd-ad and transport alike — δ-Eddington's forward peak (pbd reported 0.37 here) is
+    diffuse transmission now, so the totals stay: pbd-ad's T is adding-doubling's, ∫T(r) 2πr dr = T − T_coll."""
+    from multilayer_skin.addon.physics.adding_doubling import stack_totals
+
+    g, sa, ssr = 0.8, 0.1, 1.0
+    ell = 1.0 / (sa + ssr)
+    stack = Stack((Layer(np.array([sa]), np.array([ssr]), ell, 1.4, "slab", np.array([g])),), 1.0, 1.0)
+    want = math.exp(-(sa + ssr / (1 - g)) * ell) * (1 - (0.4 / 2.4) ** 2)  # ≈ 0.0094
+    _, t_ad = stack_totals(stack)
+    for model in ("pbd", "pbd-ad", "transport"):
+        p = compute_profile(stack, None, model=model)
+        assert float(p.T_collimated[0]) == pytest.approx(want, rel=1e-6), model
+        energy = np.trapz(p.T[0] * 2 * np.pi * p.r_mm, p.r_mm)
+        assert energy == pytest.approx(float(p.T_total[0] - p.T_collimated[0]), rel=0.01), model
+        if model == "pbd-ad":
+            assert float(p.T_total[0]) == pytest.approx(float(t_ad[0]), rel=1e-6)

@@ -91,7 +91,7 @@ def test_cli_json_contract(tmp_path):
         assert key in out
     assert out["channels"] == ["R", "G", "B"] and out["r_mm"] == [0.0, 0.1, 1.0]
     assert len(out["R"]) == 3 and all(len(row) == 3 for row in out["R"])
-    assert out["model"] == "multipole" and out["combine"] == "aware"
+    assert out["model"] == "transport" and out["combine"] == "aware"  # the default: the best measured model
 
 
 def test_cli_dipole_on_layers_is_error(tmp_path):

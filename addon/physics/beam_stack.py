@@ -90,8 +90,28 @@ def beam_stack_spectra(stack: Stack, k: np.ndarray, model: str = "pbd-ad") -> St
             want = t_ad - coll
             t0 = T[:, 0]
             T = T * np.divide(want, t0, out=np.zeros_like(t0), where=t0 > 1e-300)[:, None]
+    # δ-Eddington's beam (σt* = σa + σs(1 − g²)) carries the forward peak with the unscattered light; T_collimated
+    # means the truly unscattered e^{−Σσt d} in every model, and the peak joins T as a spot of the smoothing width
+    true = unscattered(stack)
+    peak = np.maximum(coll - true, 0.0)
+    T = T + peak[:, None] * np.exp(-0.5 * (smoothing_width(stack) * k[None, :]) ** 2)
     zeros = np.zeros_like(R)
-    return StackSpectra(R, T, zeros, zeros, coll)
+    return StackSpectra(R, T, zeros, zeros, np.minimum(coll, true))
+
+
+def unscattered(stack: Stack) -> np.ndarray:
+    """e^{−Σ σt d} (1 − F) (C,): the share of a normal beam (per unit flux entering) that crosses a finite stack
+    without scattering and leaves its bottom face (F the normal-incidence Fresnel reflectance there), as
+    ``transport`` counts it; 0 through a half-space. σt = σa + σs with σs = σs′ / (1 − g)."""
+    if stack.layers[-1].is_semi_infinite:
+        return np.zeros(stack.n_channels)
+    depth = np.zeros(stack.n_channels)
+    for layer in stack.layers:
+        for c in range(stack.n_channels):
+            sa, ss, _ = layer.scattering(c)
+            depth[c] += (sa + ss) * float(layer.thickness_mm)
+    eta = stack.boundary_etas(len(stack.layers) - 1)[1]
+    return np.exp(-depth) * (1.0 - ((eta - 1.0) / (eta + 1.0)) ** 2)
 
 
 
