@@ -258,3 +258,24 @@ def test_thin_dense_film_keeps_r_plus_t_below_one():
         p = compute_profile(stack, None, model=model)
         assert float(p.R_total[0] + p.T_total[0]) <= 1.0 + 1e-9, model
         assert 0.0 <= float(p.T_collimated[0]) <= float(p.T_total[0]) + 1e-12, model
+
+
+def test_transmission_profiles_account_for_what_they_clamp():
+    """Issue #13 defect 7: T(r) that rings below zero is reported as 0 like R(r), and the energy that adds is named
+    (T_clamped, with a warning) instead of vanishing: ∫T 2πr dr = T_total − T_collimated + T_clamped on seeded
+    random finite one-index stacks (transport rings in clear films; seed 5 has such stacks)."""
+    from multilayer_skin.addon.physics.profile import compute_profile, disk_energy
+    from multilayer_skin.addon.studies.robustness import random_stack
+
+    rng, done, clamped = np.random.default_rng(5), 0, 0
+    while done < 12:
+        stack = random_stack(rng, one_index=True, semi_infinite=False)
+        prof = compute_profile(stack, model="transport")
+        got = disk_energy(prof.T, prof.r_mm)
+        want = prof.T_total - prof.T_collimated + prof.T_clamped
+        assert np.all(np.abs(got - want) <= 0.02 * prof.T_total + 1e-6), (got, want)
+        if np.any(prof.T_clamped > 1e-3 * prof.T_total):
+            clamped += 1
+            assert any("T_clamped" in w for w in prof.warnings)
+        done += 1
+    assert clamped >= 1

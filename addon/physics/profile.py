@@ -68,11 +68,14 @@ class Profile:
     #: ∫R 2πr dr = R_total − R_collimated + R_clamped wherever the transform resolves the profile (README
     #: "Robustness" says where it does not)
     R_clamped: np.ndarray | None = None
+    #: (C,) the same for T(r): ∫T 2πr dr = T_total − T_collimated + T_clamped
+    T_clamped: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         zeros = np.zeros(len(self.channels))
         self.R_collimated = zeros if self.R_collimated is None else np.asarray(self.R_collimated, float)
         self.R_clamped = zeros.copy() if self.R_clamped is None else np.asarray(self.R_clamped, float)
+        self.T_clamped = zeros.copy() if self.T_clamped is None else np.asarray(self.T_clamped, float)
 
     def to_json(self) -> dict:
         return {
@@ -85,6 +88,7 @@ class Profile:
             "T_collimated": self.T_collimated.tolist(),
             "R_collimated": self.R_collimated.tolist(),
             "R_clamped": self.R_clamped.tolist(),
+            "T_clamped": self.T_clamped.tolist(),
             "model": self.model,
             "combine": self.combine,
             "tolerance": self.tolerance,
@@ -378,8 +382,8 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         if beam:  # the diffuse part from the transform, the single scattering exactly at every radius
             return (resample(R_ms_grid * f[:, None], R0_ms * f, grid, r, clamp=False)
                     + m.single_scattering(stack, np.where(r > 0, r, eps), tolerance) * f[:, None],
-                    resample(T_grid, T0, grid, r))
-        return resample(R_grid, R0, grid, r, clamp=False), resample(T_grid, T0, grid, r)
+                    resample(T_grid, T0, grid, r, clamp=False))
+        return resample(R_grid, R0, grid, r, clamp=False), resample(T_grid, T0, grid, r, clamp=False)
 
     if r_req is None:
         r_start = near_field_start(at_eps(ss) * f, R_total, eps, tolerance) if beam else z_min / 20.0
@@ -398,13 +402,15 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
     else:
         R, T = at(r_req)
     R_clamped = disk_energy(np.maximum(-R, 0.0), r_req)  # what reporting negative values as 0 adds
-    R = np.maximum(R, 0.0)
+    T_clamped = disk_energy(np.maximum(-T, 0.0), r_req)
+    R, T = np.maximum(R, 0.0), np.maximum(T, 0.0)
     warnings = notes
-    if np.any(R_clamped > tolerance * np.maximum(R_total, 1e-300) + 1e-9):
-        c = int(np.argmax(R_clamped / np.maximum(R_total, 1e-300)))
-        warnings.append(f"R(r) of the {model} model is negative at some radii (up to r = {r_req[-1]:.3g} mm) and is "
-                        f"reported as 0 there: the profile integrates to R_total + R_clamped ({R_clamped[c]:.3g} "
-                        f"in channel {stack.channels[c]}, R_total {R_total[c]:.3g})")
+    for name, clamped, total in (("R", R_clamped, R_total), ("T", T_clamped, T_total)):
+        if np.any(clamped > tolerance * np.maximum(total, 1e-300) + 1e-9):
+            c = int(np.argmax(clamped / np.maximum(total, 1e-300)))
+            warnings.append(f"{name}(r) of the {model} model is negative at some radii (up to r = {r_req[-1]:.3g} mm) "
+                            f"and is reported as 0 there: the profile integrates to {name}_total + {name}_clamped "
+                            f"({clamped[c]:.3g} in channel {stack.channels[c]}, {name}_total {total[c]:.3g})")
     for i, layer in enumerate(stack.layers):
         if not layer.is_semi_infinite and m.stacks_layers:
             thin = layer.thickness_mm * layer.sigma_t_reduced < 1.25
@@ -425,6 +431,7 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         T_collimated=T_coll,
         R_collimated=R_coll,
         R_clamped=R_clamped,
+        T_clamped=T_clamped,
         model=model,
         combine=combine,
         tolerance=float(tolerance),
