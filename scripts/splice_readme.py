@@ -60,6 +60,8 @@ def main() -> None:
         "BENCH": bench(),
         "ACCURACY": accuracy(),
         "CLOSEDLOOP": (DOCS / "closed_loop.md").read_text().strip(),
+        "CLOSEDLOOP_EEVEE": (DOCS / "closed_loop_eevee.md").read_text().strip(),
+        "RENDER_EEVEE": render("eevee_fitzpatrick_iii"),
         "RENDER_III": render("fitzpatrick_iii"),
         "RENDER_VI": render("fitzpatrick_vi"),
         "SHOT_BUDGET": shot_budget(),

@@ -48,6 +48,12 @@ def test_register_bake_rebake_unregister(addon, tmp_path):
         assert bpy.ops.multilayer_skin.bake(lookups=False) == {"FINISHED"}
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
         assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin (Skin)"]  # never a .001
+        # the add-on's default: one material right in Cycles and in EEVEE (an output that targets EEVEE)
+        rec = json.loads(mat.multilayer_skin.bake_json)
+        assert rec["engine"] == "both" and len(rec["eevee"]["lobes"]) == 1
+        eevee_outs = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"
+                      and n.target == "EEVEE"]
+        assert len(eevee_outs) == 1 and eevee_outs[0].inputs["Surface"].is_linked
         # live update through the map inputs: fast, and the group node follows
         from multilayer_skin.addon.blender.props import LAST_UPDATE_MS
         from multilayer_skin.nodes.skin_group import find_group

@@ -191,10 +191,8 @@ def test_closed_loop_in_eevee():
     res = bake(p.skin, "skin", model="multipole", engine="both", roughness=rough)
     bj = res.to_json()
     x, E, noise = measure_baked_edge(bj, "EEVEE", 4.0, 64, 64, 32, roughness=rough)
-    lobe, T = bj["eevee"]["lobes"][0], np.array(bj["eevee"]["eevee_R_total"])
-    claim = response().edge(lobe["base_color"], lobe["radius_mm"], x) * (T / res.eevee_fit.total)[:, None]
-    t = res.target
-    target = edge_exitance(t.r_mm, t.R, t.R_total, x) * np.array(res.light_entering)[:, None]
+    T = np.array(bj["eevee"]["eevee_R_total"])
+    claim, target = res.eevee_edges(x)
     lit = E[:, x > 3.0].mean(axis=1)
     assert np.allclose(lit, T, rtol=0.015)  # a Cycles-only bake's Base Color would render R 5 % brighter
     bins = edge_bins(x, 0.2, 3.0, 6)  # from 1.5 px: the first pixel is averaged by the pixel itself
@@ -202,3 +200,12 @@ def test_closed_loop_in_eevee():
     assert np.max(np.abs(binned[0] - binned[1]) / T) < 0.025
     fit_err = max(f["max_edge_error"] for f in bj["eevee"]["fit_error"])
     assert np.max(np.abs(binned[0] - binned[2]) / T) < fit_err + 0.025
+
+
+def test_panel_says_when_the_engine_is_not_baked_for():
+    _bpy()
+    from multilayer_skin.addon.blender.panel import engine_note
+
+    assert engine_note("BOTH", "BLENDER_EEVEE") == "" and engine_note("BOTH", "CYCLES") == ""
+    assert "Cycles only" in engine_note("CYCLES", "BLENDER_EEVEE_NEXT")
+    assert "EEVEE only" in engine_note("EEVEE", "CYCLES") and engine_note("EEVEE", "BLENDER_EEVEE") == ""

@@ -63,6 +63,22 @@ class BakeResult:
     eevee: dict | None = None
     eevee_fit: EeveeFit | None = field(default=None, repr=False)
 
+    def eevee_edges(self, x_mm) -> tuple[np.ndarray, np.ndarray]:
+        """(what the EEVEE lobe renders, the target) across a straight shadow edge at ``x_mm`` (3, nx), per unit
+        incident irradiance with the specular layer's share taken: the EEVEE table's edge of the lobe scaled to
+        ``eevee_R_total``, and the target profile's edge × the light entering (:mod:`addon.physics.edge_response`)."""
+        from ..physics.edge_response import edge_exitance
+        from .eevee_model import response_for
+
+        if self.eevee is None or self.eevee_fit is None or self.target is None:
+            raise InputError("this bake has no EEVEE lobe (engine cycles)", where="bake")
+        lobe = self.eevee["lobes"][0]
+        scale = np.array(self.eevee["eevee_R_total"]) / self.eevee_fit.total
+        claim = response_for(self.blender_version)[0].edge(lobe["base_color"], lobe["radius_mm"], x_mm)
+        t = self.target
+        target = edge_exitance(t.r_mm, t.R, t.R_total, np.asarray(x_mm, float)) * np.array(self.light_entering)[:, None]
+        return claim * scale[:, None], target
+
     def to_json(self) -> dict:
         out = {"engine": self.engine}
         if self.eevee is not None:

@@ -327,8 +327,8 @@ def _half_plane(name: str, size: float, z: float):
 
 
 def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5, columns: int = 420,
-                rows: int = 16, samples: int = 256, seed: int = 0,
-                engine: str = "CYCLES") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                rows: int = 16, samples: int = 256, seed: int = 0, engine: str = "CYCLES",
+                setup=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exitance across a straight shadow edge (1 scene unit = 1 mm): a thick slab under a sun of strength π
     whose light is blocked over x < 0 by an occluder just above the surface, seen by an orthographic camera
     ``2 × half_width_mm`` wide, ``columns`` × ``rows`` pixels; a white Lambertian surface renders 1 on the lit side.
@@ -342,12 +342,15 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     half of rows is used: EEVEE's screen-space blur loses the samples that fall outside the frame, so the rows
     near the top and bottom render up to ~30 % less light just outside the edge (measured, radius 1 mm at
     0.05 mm per pixel); keep the frame taller than the blur (``rows`` × pixel size ≳ 2 × Radius).
+    ``setup(scene)``, if given, is called once the scene is built (to change a setting before rendering).
     """
     bpy = _bpy()
     if engine not in OCCLUDER_Z:
         raise ValueError(f"engine must be one of {', '.join(OCCLUDER_Z)}, got {engine!r}")
     sc, slab = _slab_scene(samples, seed, (columns, rows), make_material, 2.0 * half_width_mm, engine=engine)
     _half_plane("occluder", 4.0 * SLAB_SIZE, OCCLUDER_Z[engine])
+    if setup is not None:
+        setup(sc)
     path = os.path.join(tempfile.mkdtemp(prefix="mls_edge_"), "edge.exr")
     sc.render.filepath = path
 

@@ -39,8 +39,13 @@ def test_register_bake_rebake_unregister(addon):
     assert [g.name for g in bpy.data.node_groups] == ["Multilayer Skin (Skin)"]  # never a .001
     rec = json.loads(mat.multilayer_skin.bake_json)
     assert rec["blender_version"] == running()
-    inner = [n for n in bpy.data.node_groups[0].nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"]
+    inner = [n for n in bpy.data.node_groups[0].nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"
+             and n.label.startswith("lobe")]  # the Cycles lobes (EEVEE's ignores the method)
     assert inner and all(n.subsurface_method == rec["method"] for n in inner)
+    # one material for both engines in this Blender too: an output that targets EEVEE, fed by the group
+    assert rec["engine"] == "both"
+    outs = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.target == "EEVEE"]
+    assert len(outs) == 1 and outs[0].inputs["Surface"].links[0].from_socket.name == "EEVEE"
 
 
 @pytest.mark.parametrize("method", ["RANDOM_WALK", "RANDOM_WALK_SKIN"])
