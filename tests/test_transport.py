@@ -222,3 +222,19 @@ def test_solvers_run_with_one_blas_thread():
     assert seen == [[1] * len(before)] and after == before
     for fn in (transport.transport_spectra, beam_diffusion.layered_spectra_beam, adding_doubling.stack_totals):
         assert getattr(fn, "__wrapped__", None) is not None, fn  # decorated
+
+
+def test_total_internal_reflection_at_the_bottom_face_is_resolved():
+    """Issue #13 defect 1: an index-matched top (no TIR there) over air below (TIR at the bottom face). The
+    direction grid is split at every face's critical angle now, not only the top's: at the default tolerance T was
+    0.232 against the project's Monte Carlo 0.272 (−15 %); now within 1.5 % in R and T, and the finest setting
+    converges onto the Monte Carlo."""
+    from multilayer_skin.addon.physics.profile import compute_profile
+
+    stack = Stack((Layer(np.array([0.1]), np.array([0.9]), 2.0, 1.4, "slab", np.array([0.0])),), 1.4, 1.0)
+    mc = simulate_stack(stack, 200_000, np.array([0.5, 1.0]), seed=3)
+    R_mc, T_mc = float(mc.R_total[0]), float(mc.T_total[0])
+    for tol, rel in ((1e-4, 0.015), (1e-8, 0.006)):
+        p = compute_profile(stack, None, model="transport", tolerance=tol)
+        assert float(p.R_total[0]) == pytest.approx(R_mc, rel=rel), tol
+        assert float(p.T_total[0]) == pytest.approx(T_mc, rel=rel), tol

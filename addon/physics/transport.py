@@ -69,21 +69,34 @@ class Quadrature:
     n_phi: int
 
 
+def _splits(mu_c) -> tuple[float, ...]:
+    """The critical cosines strictly inside (0, 1), sorted and distinct."""
+    values = mu_c if isinstance(mu_c, tuple) else (mu_c,)
+    return tuple(sorted({float(m) for m in values if 0.0 < float(m) < 1.0}))
+
+
 @lru_cache(maxsize=32)
-def quadrature(n_mu: int, n_phi: int, mu_c: float = 0.0) -> Quadrature:
+def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> Quadrature:
     """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ).
 
-    With a critical cosine 0 < μ_c < 1 (total internal reflection at the top
-    face) the μ nodes are split into Gauss rules on [0, μ_c] and [μ_c, 1], so
-    that the kink of the Fresnel factor falls between nodes (as Prahl's
-    adding-doubling does).
+    With critical cosines 0 < μ_c < 1 (total internal reflection at the top face, and at the bottom face where
+    its index differs; a float or a tuple) the μ nodes are split into Gauss rules between them, so that every
+    kink of a Fresnel factor falls between nodes (as Prahl's adding-doubling does at its one face): one split
+    gives N_μ/2 nodes on each side, two give N_μ/3 each (the rest to the intervals nearest the normal).
     """
-    if 0.0 < mu_c < 1.0 and n_mu >= 2:
-        n1 = n_mu // 2
-        x1, w1 = np.polynomial.legendre.leggauss(n1)
-        x2, w2 = np.polynomial.legendre.leggauss(n_mu - n1)
-        mu = np.concatenate([0.5 * mu_c * (x1 + 1.0), mu_c + 0.5 * (1.0 - mu_c) * (x2 + 1.0)])
-        wmu = np.concatenate([0.5 * mu_c * w1, 0.5 * (1.0 - mu_c) * w2])
+    splits = _splits(mu_c)
+    if splits and n_mu >= len(splits) + 1:
+        edges = (0.0, *splits, 1.0)
+        parts = len(edges) - 1
+        counts = [n_mu // parts] * parts
+        for j in range(n_mu - sum(counts)):
+            counts[-1 - j] += 1
+        mus, ws = [], []
+        for lo, hi, n in zip(edges[:-1], edges[1:], counts):
+            x, w = np.polynomial.legendre.leggauss(n)
+            mus.append(lo + 0.5 * (hi - lo) * (x + 1.0))
+            ws.append(0.5 * (hi - lo) * w)
+        mu, wmu = np.concatenate(mus), np.concatenate(ws)
     else:
         x, wx = np.polynomial.legendre.leggauss(n_mu)
         mu, wmu = 0.5 * (x + 1.0), 0.5 * wx
@@ -351,7 +364,7 @@ def _add(a: Interior, b: Interior) -> Interior:
 
 @lru_cache(maxsize=512)
 def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: float, n_mu: int, n_phi: int,
-                 mu_c: float) -> Interior:
+                 mu_c: float | tuple[float, ...]) -> Interior:
     """:func:`slab` of one layer at one frequency, cached (small: one (1, N, N) set of operators each)."""
     q = quadrature(n_mu, n_phi, mu_c)
     f, _ = delta_m(g, legendre_order(n_mu, n_phi))
@@ -362,7 +375,7 @@ def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: fl
 
 
 @lru_cache(maxsize=256)
-def _phases(n_mu: int, n_phi: int, mu_c: float, g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _phases(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], g: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`phase_matrices` of the δ-M-scaled Henyey–Greenstein g on that quadrature (cached: skin layers
     share one g, so every channel and layer reuses it)."""
     return phase_matrices(quadrature(n_mu, n_phi, mu_c), delta_m(g, legendre_order(n_mu, n_phi))[1])
@@ -380,7 +393,8 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     it is near-axis diffuse light and stays in R̂_ms.
     """
     eta_top, eta_bot = stack.boundary_etas(0)[0], stack.boundary_etas(len(stack.layers) - 1)[1]
-    mu_c = round(critical_cosine(eta_top), 12)
+    faces = (eta_top,) if stack.layers[-1].is_semi_infinite else (eta_top, eta_bot)
+    mu_c = _splits(tuple(round(critical_cosine(eta), 12) for eta in faces))  # every face's TIR kink
     q = quadrature(n_mu, n_phi, mu_c)
     order = legendre_order(n_mu, n_phi)
     k = np.asarray(k, dtype=float)
