@@ -16,8 +16,9 @@ the instrument's own sharpness) and one frame with Radius 0.5, 1 and 2 mm (how f
 with Radius at a fixed pixel size).
 
 Settings are a new scene's EEVEE defaults (what an artist has: 64 render samples, shadows on, no ray tracing) except
-the sun's shadow Filter radius 0 (its default 1 blurs the shadow map's edge by about a texel, a property of the shot,
-not of the material). Run with the pinned pip bpy (or any version's, for the version matrix):
+the sun's shadow Filter radius 0, which keeps the instrument sharp (scripts/eevee_settings_check.py: its default 1
+moves the edge by 0.04 % of the lit level, render samples 16 instead of 64 by 0.5 %, ray tracing and fast GI not
+at all). Run with the pinned pip bpy (or any version's, for the version matrix):
 
     .venv/bin/python scripts/calibrate_eevee.py [--samples 64] [--out FILE]
 

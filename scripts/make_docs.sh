@@ -12,6 +12,7 @@ $B bench --plot docs/bench_pareto.png --json > docs/bench.json
 $B accuracy --photons 2000000 --json > docs/accuracy.json
 .venv/bin/python scripts/closed_loop.py > docs/closed_loop.md
 .venv/bin/python scripts/closed_loop_eevee.py > docs/closed_loop_eevee.md
+.venv/bin/python scripts/eevee_settings_check.py | grep '^|' > docs/eevee_settings.md
 for p in fitzpatrick_iii fitzpatrick_vi; do
   tmp=$(mktemp -d)
   $B render --preset "$p" --out "$tmp"
@@ -23,6 +24,7 @@ $B render --preset fitzpatrick_iii --models brdf,multipole,reference,default,eev
 mkdir -p docs/render_eevee_fitzpatrick_iii
 cp "$tmp"/{contact_sheet.png,contact_sheet_closeup.png,contact_sheet_terminator.png,report.md,metrics.json} \
   docs/render_eevee_fitzpatrick_iii/
+.venv/bin/python scripts/eevee_lighting_check.py | grep '^BRDF only'  # the README's lighting-only numbers
 .venv/bin/python scripts/shot_budget_check.py
 .venv/bin/python scripts/skin_tone_swatches.py > docs/skin_tones.md
 $B reference --stack tests/data/two_layer_skin.toml --photons 1000000 --r-mm 0.1,0.5,1,2,5 > docs/mc_speed.txt

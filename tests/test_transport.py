@@ -184,10 +184,38 @@ def test_hard_cases(case):
     assert prof.R_total[0] + prof.T_total[0] <= 1 + 1e-9
 
 
-def test_non_absorbing_half_space_returns_nearly_everything():
-    """σa = 0: doubling to 'infinite' depth (80 doublings) loses 1 % (README known limits), never gains."""
-    R = total_reflectance(_one(1.0, 0.0, math.inf, 1.4), "transport")[0]
-    assert 0.985 < R <= 1.0
+def chandrasekhar_albedo(omega: float, n: int = 200) -> float:
+    """Plane albedo at normal incidence of an isotropically scattering half-space without a boundary,
+    A(1) = 1 − H(1) √(1 − ω), with Chandrasekhar's H from 1/H(μ) = √(1 − ω) + (ω/2) ∫₀¹ μ′ H(μ′) / (μ + μ′) dμ′."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    mu, w = 0.5 * (x + 1.0), 0.5 * w
+    h = np.ones(n)
+    for _ in range(5000):
+        new = 1.0 / (math.sqrt(1 - omega) + 0.5 * omega * (w * mu * h / (mu[:, None] + mu[None, :])).sum(axis=1))
+        if np.max(np.abs(new - h)) < 1e-13:
+            break
+        h = new
+    return 1.0 - math.sqrt(1 - omega) / (math.sqrt(1 - omega) + 0.5 * omega * float((w * mu * h / (1 + mu)).sum()))
+
+
+@pytest.mark.parametrize("omega", [0.5, 0.9, 0.999, 0.99999, 1.0])
+def test_near_conservative_half_space_against_chandrasekhar(omega):
+    """Issue #13 defect 5: the doubling's thin start slab lost O(Δ²) per unit depth, a spurious absorption that
+    took a σa = 0 half-space to R = 0.993 (η = 1) and albedo 0.99999 to −0.22 %. Its depth now follows 1 − ω, and
+    transport meets Chandrasekhar's H-function albedo within 1e-4 at every albedo, 1 included."""
+    R = total_reflectance(_one(omega, 0.0, math.inf, 1.0), "transport")[0]
+    assert R == pytest.approx(chandrasekhar_albedo(omega), abs=1e-4)
+
+
+def test_thick_conservative_slab_keeps_its_energy():
+    """σa = 0, τ = 1000, g = 0, η = 1: R + T = 1 within 1e-5 (it lost 0.6 %) and R, T are adding-doubling's."""
+    stack = _one(1.0, 0.0, 1000.0, 1.0)
+    R, T = tr.transport_spectra(stack, np.array([0.0]))[:2]
+    R_total = float(R[0, 0] + tr.single_scattering_totals(stack)[0])
+    T_total = float(T[0, 0] + tr.transport_spectra(stack, np.array([0.0]))[2][0])
+    assert R_total + T_total == pytest.approx(1.0, abs=1e-5)
+    r_ad, t_ad = stack_totals(stack)
+    assert R_total == pytest.approx(float(r_ad[0]), abs=2e-5) and T_total == pytest.approx(float(t_ad[0]), abs=2e-5)
 
 
 def test_real_basis_is_unitary_and_makes_operators_real():

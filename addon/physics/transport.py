@@ -50,8 +50,10 @@ from .layers import Layer, Stack
 #: 1.2 s per channel at 8 frequencies per decade). 8 per decade is enough for every preset but the
 #: darkest at 450 nm, whose far tail (R ~ 1e-4 of its peak) rings at 8 and is within 3 % of 32 at 16.
 SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
-#: Scattering optical thickness σs·Δ of the thin layer that doubling starts from.
+#: Scattering optical thickness σs·Δ of the thin layer that doubling starts from (:func:`thin_depth`).
 THIN = 1e-3
+#: Smallest σs·Δ :func:`thin_depth` goes down to (a conservative medium).
+THIN_FLOOR = 1e-6
 #: Doubling of a semi-infinite layer stops once transmission is below this (or after MAX_DOUBLINGS).
 CONVERGED = 1e-13
 MAX_DOUBLINGS = 80
@@ -282,6 +284,18 @@ def _double(s: Slab) -> Slab:
     )
 
 
+def thin_depth(sigma_t: float, sigma_s: float) -> float:
+    """σs·Δ of the starting thin slab: :data:`THIN`, or less in a nearly conservative medium.
+
+    The extrapolated thin slab loses O(Δ²) of the light per unit optical depth, a spurious absorption of
+    ~5Δ² against the medium's own 1 − ω (measured: a σa = 0 half-space reflected 0.993 at Δ = 10⁻³, 0.9993 at
+    10⁻⁴, 1.0000 at 10⁻⁶; ω = 0.999 was 2.3·10⁻⁴ low). Δ = √(10⁻⁴ (1 − ω)) keeps it near 0.05 % of the real
+    absorption; media with 1 − ω ≥ 10⁻² keep 10⁻³ and its cost (skin's dermis in the red, 1 − ω ~ 3·10⁻³, one
+    doubling more).
+    """
+    return float(min(THIN, max(THIN_FLOOR, math.sqrt(1e-4 * max(1.0 - sigma_s / sigma_t, 0.0)))))
+
+
 def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
     """Operators of a slab of any thickness (``inf``: until transmission has died out), by doubling."""
     if sigma_s <= 0.0:  # no scattering: attenuation only
@@ -294,7 +308,7 @@ def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, t
         T = to_real(T, real_basis(q.n_mu, q.n_phi))
         return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
     if math.isinf(thickness_mm):  # double until nothing gets through; frequencies that are done drop out
-        s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, THIN / sigma_s)
+        s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, thin_depth(sigma_t, sigma_s) / sigma_s)
         R, u = s.R.copy(), s.u.copy()
         active = np.arange(a.shape[0])
         for _ in range(MAX_DOUBLINGS):
@@ -307,7 +321,7 @@ def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, t
             active = active[keep]
             s = Slab(s.R[keep], s.T[keep], s.u[keep], s.d[keep], s.e)
         return Slab(R, np.zeros_like(R), u, np.zeros_like(u), 0.0)
-    n = max(0, math.ceil(math.log2(max(sigma_s * thickness_mm / THIN, 1.0))))
+    n = max(0, math.ceil(math.log2(max(sigma_s * thickness_mm / thin_depth(sigma_t, sigma_s), 1.0))))
     s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, thickness_mm / 2**n)
     for _ in range(n):
         s = _double(s)
