@@ -209,3 +209,25 @@ def test_panel_says_when_the_engine_is_not_baked_for():
     assert engine_note("BOTH", "BLENDER_EEVEE") == "" and engine_note("BOTH", "CYCLES") == ""
     assert "Cycles only" in engine_note("CYCLES", "BLENDER_EEVEE_NEXT")
     assert "EEVEE only" in engine_note("EEVEE", "CYCLES") and engine_note("EEVEE", "BLENDER_EEVEE") == ""
+
+
+@pytest.mark.slow
+def test_render_job_renders_the_eevee_bake(tmp_path):
+    """`render --models …,eevee`: the product's material in EEVEE (frames ≤ 64² px), with ΔE2000 against the
+    reference and against the Cycles bake, in the frame's regions and in both close-ups."""
+    _bpy()
+    out = tmp_path / "frames"
+    res = subprocess.run([sys.executable, "-m", "multilayer_skin", "render", "--preset", "fitzpatrick_iii", "--out",
+                          str(out), "--models", "reference,multipole,eevee", "--resolution", "32", "24", "--samples",
+                          "2", "--no-edge", "--json"], capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    metrics = json.loads(res.stdout)
+    e = metrics["models"]["eevee"]
+    assert (out / "eevee.exr").is_file() and (out / "diff_eevee.png").is_file()
+    assert e["delta_e_mean"] >= 0 and set(e["regions"]) == {"lit skin", "terminator", "backlit ear"}
+    vs = e["vs_cycles_bake"]
+    assert vs["delta_e_mean"] >= 0 and set(vs["regions"]) == set(e["regions"])
+    for key in ("closeup", "closeup_terminator"):
+        assert metrics[key]["models"]["eevee"]["vs_cycles_bake"]["skin_mean"] >= 0
+    assert metrics["bakes"]["eevee"]["engine"] == "both"
+    assert "(6) against (3)" in (out / "report.md").read_text()
