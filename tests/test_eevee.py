@@ -68,7 +68,12 @@ def test_response_per_version_and_inversion():
     resp, exact = response_for("5.0")
     assert exact and resp.meta["blender_version"].startswith("5.0")
     newest = max(v for v in measured_versions() if v <= (5, 2))
-    assert response_for("5.2")[0].meta["blender_version"].startswith(f"{newest[0]}.{newest[1]}")
+    later, exact_later = response_for("5.2")
+    assert later.meta["blender_version"].startswith(f"{newest[0]}.{newest[1]}") and exact_later == (newest == (5, 2))
+    p = load_library(None).get("fitzpatrick_iii").skin
+    if (4, 2) not in measured_versions():  # a version nobody measured says so
+        res = bake(p, "skin", model="multipole", engine="eevee", blender_version="4.2")
+        assert any("not measured in Blender 4.2" in w for w in res.warnings)
     for t in (0.01, 0.2, 0.6, 0.9):
         A, ok = resp.albedo_for_total(t)
         assert ok and float(resp.total_at(A)) == pytest.approx(t, rel=1e-6)

@@ -287,8 +287,8 @@ def eevee_part(target: Profile, version: tuple[int, int], ior: float, roughness:
     efit = fit_eevee(resp, target.r_mm, target.R * fit_scale, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
     measured_in = str(resp.meta.get("blender_version", "?"))
     if not exact:
-        warnings.append(f"EEVEE: no response measured for Blender {version[0]}.{version[1]} or older; fitted "
-                        f"against {measured_in}'s")
+        warnings.append(f"EEVEE: its response is not measured in Blender {version[0]}.{version[1]}; fitted against "
+                        f"{measured_in}'s (README, Bake for EEVEE: 4.2's blur measured differently)")
     for c, name in enumerate("RGB"):
         if not efit.reachable[c]:
             warnings.append(f"EEVEE channel {name}: target total {totals[c]:.4f} is outside what EEVEE renders "

@@ -80,14 +80,14 @@ def measured_versions() -> dict[tuple[int, int], Path]:
 
 def response_for(version) -> tuple[EeveeResponse, bool]:
     """The table a bake for Blender ``version`` fits EEVEE against: the one measured in the newest version not newer
-    than it (EEVEE Next, 4.2+); ``exact`` is False where none is that old (the oldest measured is used)."""
+    than it, else the oldest measured; ``exact`` is False unless ``version`` itself (major.minor) was measured."""
     v = parse_version(version)
     versions = measured_versions()
     if not versions:
         raise InputError("missing EEVEE calibration table; run scripts/calibrate_eevee.py", where=str(DATA))
     older = [k for k in versions if k <= v]
     key = max(older) if older else min(versions)
-    return response(str(versions[key])), bool(older)
+    return response(str(versions[key])), key == v
 
 
 @lru_cache(maxsize=8)
