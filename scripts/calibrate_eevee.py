@@ -50,6 +50,9 @@ STORED, PLATEAU = 4.5, (4.5, 5.75)
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--radius", type=float, default=1.0,
+                    help="Radius (mm) of the measured lobe (1; 1/(4 pi) for 5.2, whose Radius blurs 4 pi wider: "
+                         "keep the blur within the frame)")
     ap.add_argument("--out", default=str(ROOT / "addon" / "bake" / "data" / "eevee_calibration.json"))
     args = ap.parse_args()
     import bpy
@@ -82,16 +85,17 @@ def main() -> int:
 
     totals, shapes, noise = {}, {}, 0.0
     for m, r1, r2 in FRAMES:
-        u, T, n = measured((r1 * m, r2 * m, m), 1.0)
+        u, T, n = measured((r1 * m, r2 * m, m), args.radius)
         noise = max(noise, n)
         for c, (a, rho) in enumerate(((r1 * m, r1), (r2 * m, r2), (m, 1.0))):
             totals.setdefault(round(a, 6), []).append(float(T[c]))
             shapes.setdefault(rho, []).append(u[c])
     rho = sorted(shapes)
-    lam, lam_tot, _ = measured((1.0, 1.0, 1.0), 1.0, subsurface=False)
+    lam, lam_tot, _ = measured((1.0, 1.0, 1.0), args.radius, subsurface=False)
     xs = x[keep]
     width = float(np.interp(0.9, lam[0], xs) - np.interp(0.1, lam[0], xs))
-    check, check_tot, _ = measured((0.5, 0.5, 0.5), (0.5, 1.0, 2.0))
+    check_radii = [0.5 * args.radius, args.radius, 2.0 * args.radius]
+    check, check_tot, _ = measured((0.5, 0.5, 0.5), tuple(check_radii))
     ones = np.array(shapes[1.0])
     albedo = sorted(totals)
     data = {
@@ -101,7 +105,7 @@ def main() -> int:
         "recipe": "shadow edge: sun (strength pi, angle 0, shadow filter radius 0) blocked over x < 0 by a "
                   "camera-invisible occluder 0.5 mm above a thick slab; orthographic camera "
                   f"{2 * HALF_WIDTH:g} mm wide at {COLUMNS} x {ROWS} px, the middle half of the rows averaged; "
-                  "Principled BSDF as the node group's EEVEE lobe (Subsurface Weight 1, radius 1 mm, scale 1, "
+                  f"Principled BSDF as the node group's EEVEE lobe (Subsurface Weight 1, radius {args.radius:g} mm, scale 1, "
                   "specular layer on), the highlight rendered alone and subtracted; world black",
         "settings": f"a new scene's EEVEE defaults, {args.samples} render samples (scene.eevee.taa_render_samples)",
         "ior": IOR, "roughness": ROUGHNESS, "specular_ior_level": SPECULAR_LEVEL,
@@ -114,9 +118,10 @@ def main() -> int:
         "albedo": albedo,
         "total": [round(float(np.mean(totals[a])), 6) for a in albedo],
         "rho": rho,
-        "x_over_r": [round(float(v), 6) for v in xs],
+        "radius_mm": args.radius,
+        "x_over_r": [round(float(v) / args.radius, 6) for v in xs],
         "shape": [[round(float(v), 6) for v in np.mean(shapes[r], axis=0)] for r in rho],
-        "radius_check": {"albedo": 0.5, "radius_mm": [0.5, 1.0, 2.0],
+        "radius_check": {"albedo": 0.5, "radius_mm": check_radii, "x_mm": [round(float(v), 6) for v in xs],
                          "total": [round(float(t), 6) for t in check_tot],
                          "shape": [[round(float(v), 6) for v in row] for row in check]},
         "seconds": round(time.time() - t0, 1),

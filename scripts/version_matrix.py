@@ -10,7 +10,9 @@ cp313 wheels are downloaded here with ``pip download --python-version 3.13`` and
 (blender.md §8). Every version runs ``tests/matrix`` (register, bake for the running version, re-bake, the closed
 loop in that version's Cycles, unregister). ``--calibrate`` also measures the Cycles response table in each
 (``scripts/calibrate_cycles.py``) into ``addon/bake/data/cycles_calibration_<version>.json``; ``--calibrate-eevee``
-the EEVEE table (``scripts/calibrate_eevee.py``) into ``eevee_calibration_<version>.json``.
+the EEVEE table (``scripts/calibrate_eevee.py``) into ``eevee_calibration_<version>.json`` (in 5.2 at Radius 1/(4π):
+its EEVEE blurs 4π wider; EEVEE in the Debian root needs Mesa's EGL, ``apt-get install libegl1 libegl-mesa0
+libgl1-mesa-dri`` there).
 """
 
 from __future__ import annotations
@@ -128,8 +130,11 @@ def calibrate(version: str, samples: int, engine: str = "cycles") -> Path:
     """Measure ``engine``'s (cycles or eevee) response table in ``version`` into ``<engine>_calibration_<v>.json``."""
     py = venv_python(version)
     out = f"addon/bake/data/{engine}_calibration_{version}.json"
+    extra = []
+    if engine == "eevee" and tuple(int(x) for x in version.split(".")) >= (5, 2):
+        extra = ["--radius", str(1 / (4 * 3.141592653589793))]  # 5.2's EEVEE Radius blurs 4 pi wider (measured)
     res = subprocess.run([*py, str(tree_in(version) / "scripts" / f"calibrate_{engine}.py"), "--samples", str(samples),
-                          "--out", str(tree_in(version) / out)], capture_output=True, text=True, timeout=3600)
+                          "--out", str(tree_in(version) / out), *extra], capture_output=True, text=True, timeout=3600)
     if res.returncode:
         raise SystemExit(f"calibration in {version} failed:\n{res.stderr[-3000:]}")
     if MATRIX[version]["python"] == "3.13":

@@ -28,35 +28,45 @@ def burley_edge(d_mm: float, x_mm: np.ndarray) -> np.ndarray:
     return edge_exitance(r, R[None], np.array([1.0]), x_mm)[0]
 
 
-def test_table_is_burley_with_the_published_albedo_shaping():
+#: Each shipped table and how its Radius reads: 5.0's as 4π × Burley's d·s, 5.2's as d·s itself (measured; Cycles'
+#: 5.2 random walk dropped the same 4π).
+TABLES = {v: p for v, p in measured_versions().items()}
+RADIUS_READS = {(5, 0): 1 / (4 * math.pi), (5, 2): 1.0}
+
+
+@pytest.mark.parametrize("version", sorted(TABLES))
+def test_table_is_burley_with_the_published_albedo_shaping(version):
     """Every measured shape is Burley's profile with d = r·c / s(ρ), s(ρ) = 1.9 − ρ + 3.5 (ρ − 0.8)² (Christensen &
     Burley 2015's searchlight fit), one constant c for all ρ: the table measures one published kernel, not noise."""
     from scipy import optimize
 
-    resp = response()
-    far = resp.x_over_r < -0.04  # a pixel and more from the edge (0.025 r per pixel)
+    resp = response(str(TABLES[version]))
+    pixel = resp.meta["pixel_mm"] / resp.meta.get("radius_mm", 1.0)  # in Radius
+    far = resp.x_over_r < -1.6 * pixel  # a pixel and more from the edge
     cs = []
     for rho, row in zip(resp.rho, resp.shape):
         def sq(log_d, row=row):
             return float(np.sum((burley_edge(math.exp(log_d), resp.x_over_r[far]) - row[far]) ** 2))
 
-        d = math.exp(optimize.minimize_scalar(sq, bounds=(math.log(1e-3), math.log(2.0)), method="bounded").x)
+        d = math.exp(optimize.minimize_scalar(sq, bounds=(math.log(1e-3), math.log(30.0)), method="bounded").x)
         assert np.max(np.abs(burley_edge(d, resp.x_over_r[far]) - row[far])) < 0.006, rho
         cs.append(d * (1.9 - rho + 3.5 * (rho - 0.8) ** 2))
     assert max(cs) / min(cs) < 1.05  # the published shaping explains a 3.6× range of d across ρ
-    assert np.mean(cs) == pytest.approx(1 / (4 * math.pi), rel=0.05)  # Radius reads as 4π × Burley's d s
+    if version in RADIUS_READS:
+        assert np.mean(cs) == pytest.approx(RADIUS_READS[version], rel=0.05)
 
 
-def test_table_obeys_symmetry_and_energy():
+@pytest.mark.parametrize("version", sorted(TABLES))
+def test_table_obeys_symmetry_and_energy(version):
     """A radially symmetric blur puts half the light at the edge and S(x) + S(−x) = 1; S rises monotonically; the
     lit total is Base Color × (1 − the specular layer's directional albedo) from the GGX closed form."""
-    resp = response()
+    resp = response(str(TABLES[version]))
     x = resp.x_over_r
     for row in resp.shape:
         assert 0.48 < float(np.interp(0.0, x, row)) < 0.52
         assert np.max(np.abs(row + np.interp(-x, x, row) - 1)) < 0.025
-        assert np.all(np.diff(row) > -0.004)  # noise only
-        assert row[x < -2][0] < 1e-3 and row[x > 2][-1] > 0.999
+        assert np.all(np.diff(row) > -0.01)  # noise only (the darkest row, A = 0.015, is noisiest: 0.7 %)
+        assert row[0] < 1e-3 and abs(float(row[-20:].mean()) - 1) < 0.003  # dark, then the lit plateau
     E = rough_dielectric_reflectance(resp.meta["ior"], resp.meta["roughness"])
     high = resp.albedo >= 0.1
     assert np.allclose(resp.total[high] / resp.albedo[high], 1 - E, rtol=0.01)
