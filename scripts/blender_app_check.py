@@ -136,7 +136,14 @@ def drag():
             # Cycles, the engine the bake targets: with EEVEE as the scene engine every material property change
             # makes Blender recompile the material's shader on the main thread (4 s here, software OpenGL),
             # whatever the add-on does; that is Blender's stall, measured once in the README
+            t_switch = time.perf_counter()
             bpy.context.scene.render.engine = "CYCLES"
+            LIVE["engine_switch_ms"] = 1e3 * (time.perf_counter() - t_switch)
+            # Blender's own stalls before the drag (a 1.2 s one ended here in two runs once the material had an EEVEE
+            # output; 0.02-0.17 s otherwise) are reported apart from the drag's: the ticks restart at t0
+            ticks = LIVE["ticks"]
+            LIVE["pre_drag_max_gap_ms"] = 1e3 * max((b - a for a, b in zip(ticks, ticks[1:])), default=0.0)
+            LIVE["ticks"] = []
             LIVE["t0"] = time.perf_counter()
             _trace("material_bake", "bake_inputs")
             _trace("material_bake", "compute_bake")
@@ -175,6 +182,8 @@ def watch():
                               "longest_gaps": [[round(1e3 * g, 1), round(t, 2)] for g, t in top],
                               "busy_at_s": LIVE.get("busy_at"), "trace": LIVE.get("trace"),
                               "idle_max_gap_ms": LIVE.get("idle_max_gap_ms"),
+                              "pre_drag_max_gap_ms": LIVE.get("pre_drag_max_gap_ms"),
+                              "engine_switch_ms": LIVE.get("engine_switch_ms"),
                               "baked_melanin": rec.get("params", {}).get("melanin"),
                               "max_gap_ms": 1e3 * max(gaps) if gaps else None, "ticks": len(LIVE["ticks"]),
                               "seconds": time.perf_counter() - LIVE["t0"]}
