@@ -68,7 +68,6 @@ class BakeResult:
         incident irradiance with the specular layer's share taken: the EEVEE table's edge of the lobe scaled to
         ``eevee_R_total``, and the target profile's edge × the light entering (:mod:`addon.physics.edge_response`)."""
         from ..physics.edge_response import edge_exitance
-        from .eevee_model import response_for
 
         if self.eevee is None or self.eevee_fit is None or self.target is None:
             raise InputError("this bake has no EEVEE lobe (engine cycles)", where="bake")
@@ -227,8 +226,8 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
     cal, native = calibration_for(sem)
     ior = float(source.eta if kind == "skin" else source.layers[0].eta)
     # one table file: its surface (IOR, roughness, specular level) is the same for both methods
-    entering, fit_scale, render_scale = surface_shares(cal[method or METHODS[0]].meta, ior, float(roughness))
     rough = float(roughness)
+    entering, fit_scale, render_scale = surface_shares(cal[method or METHODS[0]].meta, ior, rough)
     eevee, efit = (eevee_part(target, sem.version, ior, rough, footprint_mm, warnings) if engine != "cycles"
                    else (None, None))
     if engine == "eevee":
@@ -256,7 +255,7 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
                       "radius_mm": [float(x) for x in radius], "ior": ior, "anisotropy": 0.0})
     errors = [{"channel": "RGB"[c], "max_cdf_error": float(fit.max_cdf_error[c]),
                "total_error": float(fit.total_error[c])} for c in range(3)]
-    surface = _surface(ior, float(roughness), entering)
+    surface = _surface(ior, rough, entering)
     return BakeResult(f"{sem.version[0]}.{sem.version[1]}", sem.enum_for(m), lobes,
                       [float(x) * render_scale for x in fit.cycles_total], [float(x) for x in totals], errors,
                       warnings, model, sem.name, len(lobes), (time.perf_counter() - t0) * 1e3, fit, target,

@@ -5,9 +5,9 @@ measured in: the exitance across a straight shadow edge (:mod:`addon.physics.edg
 target edge is E_t(x) = ∫ R_t(|p − q|) dq over the lit half-plane; the lobe renders T(A_c) · S(x / r_c; ρ_c)
 (:mod:`.eevee_model`). The Base Colors follow from the totals (T(A_c) = the target's, which fixes ρ_c = A_c / max A);
 each Radius then minimises the largest |E − E_t| / T_t over points on both sides of the edge, from where the target
-has 0.5 % of its light left in the shadow in to ``x_in``. The table resolves the edge to a pixel (0.025 Radius):
-nearer than ``RESOLVED`` Radius it holds the pixel's average, not the kernel, so a second pass moves ``x_in`` out
-to that distance at the first pass's Radius. The error reported is that maximum (0.05 = 5 % of the channel's light
+has 0.5 % of its light left in the shadow in to ``x_in``. The table resolves the edge to a pixel (0.025 Radius in
+5.0's): nearer than 1.5 pixels (:attr:`EeveeResponse.resolved`) it holds the pixel's average, not the kernel, so a
+second pass moves ``x_in`` out to that distance at the first pass's Radius. The error reported is that maximum (0.05 = 5 % of the channel's light
 misplaced at worst) and the relative error of the total.
 """
 
@@ -25,8 +25,6 @@ from .eevee_model import EeveeResponse
 TAIL = 0.005
 #: Compared points per side of the edge.
 N_POINTS = 14
-#: Nearest distance from the edge, in Radius, that the table resolves (1.5 of its 0.025-Radius pixels).
-RESOLVED = 0.0375
 
 
 @dataclass
@@ -70,7 +68,7 @@ def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.
     for resolved in (False, True):
         if resolved:  # compare only where the table resolves the kernel at the first pass's Radius
             x = np.array([comparison_points(r_mm, R[c:c + 1], R_total[c:c + 1],
-                                            max(x_min_mm, RESOLVED * radius[c]))[0] for c in range(3)])
+                                            max(x_min_mm, resp.resolved * radius[c]))[0] for c in range(3)])
         target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
         for c in range(3):
             radius[c] = _best_radius(resp, T[c], rho[c], x[c], target[c])

@@ -39,6 +39,12 @@ class EeveeResponse:
     shape: np.ndarray  # (nρ, nx) E / T
     meta: dict
 
+    @property
+    def resolved(self) -> float:
+        """Nearest distance from the edge, in Radius, that the table resolves: 1.5 of its pixels (0.0375 Radius in
+        5.0's table, measured at Radius 1 mm and 0.025 mm per pixel)."""
+        return 1.5 * float(self.meta.get("pixel_mm", 0.025)) / float(self.meta.get("radius_mm", 1.0))
+
     def total_at(self, A) -> np.ndarray:
         """T(A), linear through 0 below the first measured Base Color."""
         return np.interp(A, np.concatenate([[0.0], self.albedo]), np.concatenate([[0.0], self.total]))
