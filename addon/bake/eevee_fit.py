@@ -71,19 +71,23 @@ def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.
                                             max(x_min_mm, resp.resolved * radius[c]))[0] for c in range(3)])
         target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
         for c in range(3):
-            radius[c] = _best_radius(resp, T[c], rho[c], x[c], target[c])
+            radius[c] = _best_radius(resp, T[c], rho[c], x[c], target[c], radius[c] if resolved else None)
     fitted = np.array([T[c] * resp.shape_at(rho[c], x[c] / radius[c]) for c in range(3)])
     worst = np.max(np.abs(fitted - target), axis=1) / R_total
     return EeveeFit(A, radius, T, worst, T / R_total - 1, reachable, x, target, fitted)
 
 
-def _best_radius(resp: EeveeResponse, T: float, rho: float, x: np.ndarray, target: np.ndarray) -> float:
-    """The Radius (mm) whose edge T · S(x / r; ρ) is nearest ``target`` in the largest difference."""
+def _best_radius(resp: EeveeResponse, T: float, rho: float, x: np.ndarray, target: np.ndarray,
+                 near: float | None = None) -> float:
+    """The Radius (mm) whose edge T · S(x / r; ρ) is nearest ``target`` in the largest difference: a scan of
+    10⁻³–10³ mm (or of near/2–2·near, a second pass's), then a bounded refinement around its best."""
     def err(log_r):
         return float(np.max(np.abs(T * resp.shape_at(rho, x / np.exp(log_r)) - target)))
 
-    grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
-    i = int(np.argmin([err(g) for g in grid]))
+    grid = (np.linspace(np.log(1e-3), np.log(1e3), 241) if near is None
+            else np.linspace(np.log(0.5 * near), np.log(2.0 * near), 29))
+    scan = T * resp.shape_at(rho, (x[None, :] / np.exp(grid)[:, None]).ravel()).reshape(grid.size, x.size)
+    i = int(np.argmin(np.max(np.abs(scan - target[None, :]), axis=1)))
     res = optimize.minimize_scalar(err, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
                                    method="bounded", options={"xatol": 1e-4})
     return float(np.exp(res.x))

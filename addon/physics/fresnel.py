@@ -11,6 +11,8 @@ References
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 #: |η − 1| below which the boundary is treated as index-matched (F_dr = 0, A = 1).
@@ -87,6 +89,7 @@ def boundary_factor(eta: float) -> float:
     return (1.0 + f) / (1.0 - f)
 
 
+@lru_cache(maxsize=256)
 def rough_dielectric_reflectance(eta: float, roughness: float, mu: float = 1.0, n: int = 96) -> float:
     """Directional albedo E(μ) of a rough dielectric surface seen from outside: the share of a collimated beam at
     cos θ = ``mu`` that the surface reflects (GGX microfacets with α = ``roughness``², height-correlated Smith
