@@ -266,3 +266,14 @@ def test_total_internal_reflection_at_the_bottom_face_is_resolved():
         p = compute_profile(stack, None, model="transport", tolerance=tol)
         assert float(p.R_total[0]) == pytest.approx(R_mc, rel=rel), tol
         assert float(p.T_total[0]) == pytest.approx(T_mc, rel=rel), tol
+
+
+def test_a_forward_peak_no_setting_resolves_is_named():
+    """Issue #13 defect 4 (part): for g ≥ 0.93 no angular setting keeps the δ-M peak below MAX_PEAK and the finest
+    was used silently; the profile now says so (and says nothing at g = 0.9, which 8 × 10 resolves)."""
+    from multilayer_skin.addon.physics.profile import compute_profile
+
+    for g, named in ((0.95, True), (0.9, False), (0.8, False)):
+        prof = compute_profile(_one(0.99, g, math.inf, 1.4), None, model="transport")
+        assert any("forward peak" in w for w in prof.warnings) == named, (g, prof.warnings)
+    assert tr.setting_warning(_one(0.99, 0.95, math.inf, 1.4), 1e-4).startswith("anisotropy g = 0.95")

@@ -518,6 +518,19 @@ def settings_for(tolerance: float, g_max: float = 0.0) -> tuple[int, int, int]:
     return SETTINGS[-1][1:]
 
 
+def setting_warning(stack: Stack, tolerance: float) -> str | None:
+    """What the profile should say when no angular setting keeps the δ-M forward peak below :data:`MAX_PEAK`
+    (g ≳ 0.93: :func:`settings_for` then uses its finest row), or None."""
+    g = max_anisotropy(stack)
+    n_mu, n_phi, _ = settings_for(tolerance, g)
+    f = g ** (legendre_order(n_mu, n_phi) + 1)
+    if f <= MAX_PEAK:
+        return None
+    return (f"anisotropy g = {g:.3g}: even transport's finest directions ({n_mu} × {n_phi}) leave a δ-M forward peak "
+            f"f = {f:.2f} above {MAX_PEAK:g}, so the totals can be off by several % whatever the tolerance (g = 0.9 "
+            "at f = 0.43 measured 7 % low in R)")
+
+
 def max_anisotropy(stack: Stack) -> float:
     """Largest |g| over layers and channels (0 for layers given with σs′ only)."""
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
