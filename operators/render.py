@@ -24,8 +24,13 @@ _PROGRESS = re.compile(r"\[(\d+)/(\d+)\] (.*)")
 
 
 def job_command(settings, out_dir: str, resolution=None, samples=None, working_space: str | None = None) -> list[str]:
-    """Command line of the render job for these settings: every skin parameter the material has."""
+    """Command line of the render job for these settings: every skin parameter the material has; a material baked
+    for EEVEE (Render Engines Cycles + EEVEE or EEVEE) also gets the EEVEE frame of its bake."""
+    from ..addon.blender.render_job import DEFAULT_MODELS
+
     args = ["render", "--out", out_dir]
+    if getattr(settings, "engine", "CYCLES") != "CYCLES":
+        args += ["--models", ",".join((*DEFAULT_MODELS, "eevee"))]
     if settings.preset:
         args += ["--preset", settings.preset]
     from ..addon.skin.parameters import SKIN_FLAGS

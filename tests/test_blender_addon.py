@@ -165,6 +165,10 @@ def test_render_comparison_job_command(addon, tmp_path):
     cmd = job_command(mat.multilayer_skin, str(tmp_path / "frames"), resolution=(24, 16), samples=1,
                       working_space="ACEScg")
     assert cmd[:3] == [sys.executable, "-m", "multilayer_skin"] and "--preset" in cmd
+    assert cmd[cmd.index("--models") + 1].split(",")[-1] == "eevee"  # baked for both engines: both frames
+    mat.multilayer_skin.engine = "CYCLES"
+    assert "--models" not in job_command(mat.multilayer_skin, str(tmp_path / "x"))
+    mat.multilayer_skin.engine = "BOTH"
     assert cmd[cmd.index("--dermis-mm") + 1] == "1.5" and cmd[cmd.index("--working-space") + 1] == "ACEScg"
     res = subprocess.run(cmd + ["--models", "brdf,multipole", "--no-edge"], capture_output=True, text=True, timeout=600,
                          env=job_environment())
