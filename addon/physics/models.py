@@ -85,6 +85,10 @@ class ProfileModel:
     def clear_caches(self) -> None:
         """Forget memoised per-channel results (the bench's cold timings)."""
 
+    def notes(self, stack: Stack, tolerance: float) -> list[str]:
+        """Warnings about this model's accuracy on ``stack`` at ``tolerance`` that the profile should carry."""
+        return []
+
     def check(self, stack: Stack) -> None:
         """Refuse a stack the model cannot describe and has no fallback for (InputError)."""
         if self.supports.one_semi_infinite_layer and (len(stack.layers) != 1 or not stack.layers[0].is_semi_infinite):
@@ -229,6 +233,12 @@ class Transport(ProfileModel):
         R = ms[:, 0] + ss_totals(stack, tolerance) + r_coll
         T = tt[:, 0] + coll
         return R * energy_guard(R, T), T
+
+    def notes(self, stack, tolerance):
+        from .transport import setting_warning
+
+        note = setting_warning(stack, tolerance)
+        return [note] if note else []
 
     def single_scattering(self, stack, r_mm, tolerance):
         from .transport import single_scattering_profile as ss_profile

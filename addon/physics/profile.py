@@ -298,12 +298,7 @@ def compute_profile(
                              "than its total")
     if grid_tolerance != tolerance:
         prof.grid["refined_to"] = grid_tolerance
-    if model == "transport":
-        from .transport import setting_warning
-
-        note = setting_warning(stack, tolerance)
-        if note:
-            prof.warnings.append(note)
+    prof.warnings += m.notes(stack, tolerance)
     prof.timing_ms = (time.perf_counter() - t0) * 1e3
     return prof
 
