@@ -40,18 +40,20 @@ class EeveeFit:
     fitted_edge: np.ndarray  # (3, 2 N_POINTS)
 
 
-def comparison_points(r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray, x_min_mm: float = 0.0) -> np.ndarray:
-    """Per channel, ±N_POINTS log-spaced distances from the edge (mm): out to where the target's shadow side holds
-    ``TAIL`` of its light, in to 1/300 of that or ``x_min_mm`` (half a pixel of the shot), whichever is larger."""
+def tail_distance(r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray) -> np.ndarray:
+    """Per channel, the distance (mm) into the shadow where the target's edge still holds ``TAIL`` of its light."""
     probe = -np.geomspace(1e-4, max(float(r_mm[-1]), 1e-3), 400)[::-1]  # shadow side, far to near
     E = edge_exitance(r_mm, R, R_total, probe) / R_total[:, None]
-    out = np.zeros((R.shape[0], 2 * N_POINTS))
-    for c in range(R.shape[0]):
-        far = float(-probe[np.argmax(E[c] >= TAIL)]) if np.any(E[c] >= TAIL) else float(-probe[-1])
-        near = max(far / 300.0, x_min_mm, 1e-5)
-        d = np.geomspace(near, max(far, 2 * near), N_POINTS)
-        out[c] = np.concatenate([-d[::-1], d])
-    return out
+    return np.array([float(-probe[np.argmax(row >= TAIL)]) if np.any(row >= TAIL) else float(-probe[-1])
+                     for row in E])
+
+
+def comparison_points(far_mm: float, x_min_mm: float = 0.0) -> np.ndarray:
+    """±N_POINTS log-spaced distances from the edge (mm): out to ``far_mm`` (:func:`tail_distance`), in to 1/300
+    of that or ``x_min_mm`` (half a pixel of the shot, or what the table resolves), whichever is larger."""
+    near = max(far_mm / 300.0, x_min_mm, 1e-5)
+    d = np.geomspace(near, max(far_mm, 2 * near), N_POINTS)
+    return np.concatenate([-d[::-1], d])
 
 
 def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray,
@@ -64,11 +66,11 @@ def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.
     rho = A / max(float(A.max()), 1e-12)
     T = resp.total_at(A)
     radius = np.zeros(3)
-    x = comparison_points(r_mm, R, R_total, x_min_mm)
+    far = tail_distance(r_mm, R, R_total)
+    x = np.array([comparison_points(f, x_min_mm) for f in far])
     for resolved in (False, True):
         if resolved:  # compare only where the table resolves the kernel at the first pass's Radius
-            x = np.array([comparison_points(r_mm, R[c:c + 1], R_total[c:c + 1],
-                                            max(x_min_mm, resp.resolved * radius[c]))[0] for c in range(3)])
+            x = np.array([comparison_points(far[c], max(x_min_mm, resp.resolved * radius[c])) for c in range(3)])
         target = np.array([edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], x[c])[0] for c in range(3)])
         for c in range(3):
             radius[c] = _best_radius(resp, T[c], rho[c], x[c], target[c], radius[c] if resolved else None)
