@@ -201,10 +201,11 @@ def chandrasekhar_albedo(omega: float, n: int = 200) -> float:
 @pytest.mark.parametrize("omega", [0.5, 0.9, 0.999, 0.99999, 1.0])
 def test_near_conservative_half_space_against_chandrasekhar(omega):
     """Issue #13 defect 5: the doubling's thin start slab lost O(Δ²) per unit depth, a spurious absorption that
-    took a σa = 0 half-space to R = 0.993 (η = 1) and albedo 0.99999 to −0.22 %. Its depth now follows 1 − ω, and
-    transport meets Chandrasekhar's H-function albedo within 1e-4 at every albedo, 1 included."""
+    took a σa = 0 half-space to R = 0.993 (η = 1) and albedo 0.99999 to −0.22 %. The half-space now comes from the
+    eigenmodes of the discrete-ordinates equations, with no thin slab: transport meets Chandrasekhar's H-function
+    albedo within 3e-5 at every albedo, 1 included (measured ≤ 1.6e-5)."""
     R = total_reflectance(_one(omega, 0.0, math.inf, 1.0), "transport")[0]
-    assert R == pytest.approx(chandrasekhar_albedo(omega), abs=1e-4)
+    assert R == pytest.approx(chandrasekhar_albedo(omega), abs=3e-5)
 
 
 def test_thick_conservative_slab_keeps_its_energy():

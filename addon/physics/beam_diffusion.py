@@ -349,43 +349,40 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                      r_mm: np.ndarray, n: int = 128, sigma_t: float | None = None) -> np.ndarray:
-    """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux.
+                      r_mm: np.ndarray, n: int = 48, sigma_t: float | None = None) -> np.ndarray:
+    """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux (0 at r ≤ 0).
 
     The beam enters at normal incidence, scatters once at depth t ≤ d
     (Henyey–Greenstein phase function, real σs and g) and leaves through the
-    top face at distance r (Fresnel transmission out, relative index η).
-    Depths are sampled as in pbrt-v3 ``BeamDiffusionSS``,
-    t = t_c − ln(1 − u)/σt, t_c = r√(η² − 1) being the depth above which the
-    way out is totally internally reflected, with the exponential truncated at
-    the layer's bottom face (u scaled by P = 1 − e^{−σt(d − t_c)}, weight P). ``sigma_t`` replaces the
-    attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS
-    correction, Nakajima & Tanaka 1988); the source stays σs·p.
+    top face at distance r (Fresnel transmission out, relative index η):
+    R_ss(r) = ∫ σs e^{−σt (t + ρ)} p(cos θ) (1 − F(cos θ)) cos θ / ρ² dt with ρ = √(r² + t²), cos θ = t/ρ, over
+    t_c ≤ t ≤ d, t_c = r√(η² − 1) being the depth above which the way out is totally internally reflected. With
+    t = r sinh s (so dt/ρ² = ds/ρ) both the 1/ρ² peak of the light leaving near the entry point (t ≲ r) and the
+    exponential tail (t ~ 1/σt) are smooth in s, far below and far above a mean free path alike: ``n``
+    Gauss–Legendre nodes in s up to min(d, t_c + 20/σt). (Exponential depth sampling, as in pbrt-v3's
+    ``BeamDiffusionSS``, missed the peak: 128 samples were > 1 % low below r σt = 0.03, −94 % at 10⁻⁴.)
+    ``sigma_t`` replaces the attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS correction,
+    Nakajima & Tanaka 1988); the source stays σs·p.
     """
     r_all = np.asarray(r_mm, dtype=float)
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     out = np.zeros(r_all.size)
     if st <= 0 or sigma_s <= 0:
         return out
-    near = r_all * st < 60.0  # beyond, every path is longer than 60 mean free paths (< e^{−60})
+    near = (r_all * st < 60.0) & (r_all > 0)  # beyond 60 mean free paths every path is < e^{−60}
     r = r_all[near][:, None]
     t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
-    u = (np.arange(n) + 0.5) / n
-    # depths inside the layer only: the exponential truncated to t_c ≤ t ≤ d, its weight P = 1 − e^{−σt (d − t_c)}
-    # (a layer thinner than a mean free path would otherwise get no sample at all)
-    with np.errstate(over="ignore", invalid="ignore"):
-        P = np.where(t_c < thickness_mm, -np.expm1(-st * np.maximum(thickness_mm - t_c, 0.0)), 0.0)
-    t = t_c - np.log1p(-u * P) / st
-    dist = np.sqrt(r * r + t * t)
-    cos_o = np.divide(t, dist, out=np.ones_like(t), where=dist > 0)
+    t_hi = np.minimum(thickness_mm, t_c + 20.0 / st)
+    s_lo, s_hi = np.arcsinh(t_c / r), np.arcsinh(t_hi / r)
+    x, w = _gauss_legendre(n)
+    s = s_lo + 0.5 * (s_hi - s_lo) * (x + 1.0)
+    t, dist, cos_o = r * np.sinh(s), r * np.cosh(s), np.tanh(s)
     # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
     denom = 1 + g * g + 2 * g * cos_o
     phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
     trans = 1.0 - fresnel_unpolarised(cos_o, eta)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = P * sigma_s / st * np.exp(-st * (dist + t_c)) / dist**2 * phase * trans * cos_o
-    f = np.where((t <= thickness_mm) & (dist > 0) & (P > 0), f, 0.0)
-    out[near] = f.mean(axis=1)
+    f = sigma_s * np.exp(-st * (t + dist)) / dist * phase * trans * cos_o
+    out[near] = np.where(s_hi > s_lo, 0.5 * (s_hi - s_lo) * (f @ w)[:, None], 0.0)[:, 0]
     return out
 
 
@@ -406,5 +403,5 @@ def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float
     lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
     ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
     r = np.exp(ln_r)
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, n=256, sigma_t=sigma_t)
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t)
     return float(np.sum(f * 2 * np.pi * r * r * wq) * 0.5 * (hi - lo))

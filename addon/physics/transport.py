@@ -1,4 +1,4 @@
-"""Radiative transport of a layer stack per spatial frequency: discrete ordinates and doubling.
+"""Radiative transport of a layer stack per spatial frequency: discrete ordinates, eigenmodes and adding.
 
 The diffusion models fail where a layer is only one or two mean free paths
 thick (the epidermis). This module solves the radiative transfer equation
@@ -11,10 +11,11 @@ transverse frequency k (along x, the problem being rotationally symmetric)
 a one-dimensional slab problem with a complex extinction. Directions are a
 product quadrature: Gauss–Legendre in μ on each hemisphere (double Gauss) and
 the midpoint rule in φ (mirror symmetry φ → −φ keeps [0, π]). Each layer's
-reflection and transmission matrices are built by doubling from a thin layer
-whose single scattering is integrated exactly (van de Hulst 1980; Prahl's
-adding-doubling, here with the transverse phase e^{−ikx} in the extinction);
-layers are then added. Both faces reflect with the Fresnel factor of each
+reflection and transmission matrices come from the eigenmodes of its
+discrete-ordinates equations (:mod:`.discrete_ordinates`, the DISORT reduction,
+with the transverse phase e^{−ikx} in the extinction): exact for the
+discretised directions at any optical thickness, a half-space in one step.
+Layers are then added (van de Hulst 1980), bottom-up onto a half-space. Both faces reflect with the Fresnel factor of each
 direction (total internal reflection included); the beam bounces between them.
 
 Anisotropy uses δ-M scaling (Wiscombe 1977): the phase function's Legendre
@@ -40,6 +41,7 @@ import numpy as np
 from ..errors import InputError
 from .beam_diffusion import single_scattering, single_scattering_total
 from .blas import one_blas_thread
+from .discrete_ordinates import slab_operators
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
@@ -50,13 +52,6 @@ from .layers import Layer, Stack
 #: 1.2 s per channel at 8 frequencies per decade). 8 per decade is enough for every preset but the
 #: darkest at 450 nm, whose far tail (R ~ 1e-4 of its peak) rings at 8 and is within 3 % of 32 at 16.
 SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
-#: Scattering optical thickness σs·Δ of the thin layer that doubling starts from (:func:`thin_depth`).
-THIN = 1e-3
-#: Smallest σs·Δ :func:`thin_depth` goes down to (a conservative medium).
-THIN_FLOOR = 1e-6
-#: Doubling of a semi-infinite layer stops once transmission is below this (or after MAX_DOUBLINGS).
-CONVERGED = 1e-13
-MAX_DOUBLINGS = 80
 
 
 @dataclass(frozen=True)
@@ -117,7 +112,7 @@ def real_basis(n_mu: int, n_phi: int) -> np.ndarray:
     k along x makes the solution satisfy L(π − φ) = conj L(φ) (mirror x → −x
     combined with k → −k). With e⁺ = (δ_b + δ_b′)/√2 and e⁻ = i(δ_b − δ_b′)/√2
     for each mirror pair of azimuth nodes b, b′ = n_φ − 1 − b, Vᴴ A V is real:
-    doubling then runs in real arithmetic (measured 1.7× faster than complex).
+    the eigenproblems and the adding run in real arithmetic (measured 1.7–3× faster than complex).
     """
     N = n_mu * n_phi
     V = np.zeros((N, N), dtype=complex)
@@ -210,17 +205,6 @@ class Slab:
     e: float
 
 
-def _pair_exp(a_i: np.ndarray, a_j: np.ndarray, dz: float) -> np.ndarray:
-    """∫₀^Δ e^{−a_j z} e^{−a_i (Δ − z)} dz = (e^{−a_iΔ} − e^{−a_jΔ})/(a_j − a_i), stable when a_i ≈ a_j."""
-    diff = a_j - a_i
-    mean = 0.5 * (a_i + a_j)
-    small = np.abs(diff) * dz < 1e-4
-    with np.errstate(divide="ignore", invalid="ignore"):
-        direct = (np.exp(-a_i * dz) - np.exp(-a_j * dz)) / diff
-    series = dz * np.exp(-mean * dz) * (1.0 + (diff * dz) ** 2 / 24.0)
-    return np.where(small, series, direct)
-
-
 def _one_minus_exp_over(x: np.ndarray, dz: float) -> np.ndarray:
     """(1 − e^{−xΔ})/x, Re x ≥ 0; Δ at x = 0."""
     y = x * dz
@@ -230,102 +214,40 @@ def _one_minus_exp_over(x: np.ndarray, dz: float) -> np.ndarray:
     return np.where(small, dz * (1.0 - 0.5 * y), out)
 
 
-def thin_slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, dz: float) -> Slab:
-    """A slab of thickness Δ with exactly integrated attenuation and single scattering.
-
-    ``a`` (K, N): complex extinction per unit depth (σt + i k sx)/μ of each direction.
-    The operators are returned in the real basis of :func:`real_basis`.
-    """
-    same, opp, b_same, b_opp = phases
-    mu, w = q.mu, q.w
-    ai, aj = a[:, :, None], a[:, None, :]
-    R = sigma_s * (opp * w[None, :] / mu[:, None])[None] * _one_minus_exp_over(ai + aj, dz)
-    T = sigma_s * (same * w[None, :] / mu[:, None])[None] * _pair_exp(ai, aj, dz)
-    idx = np.arange(mu.size)
-    T[:, idx, idx] += np.exp(-a * dz)
-    u = sigma_s * (b_opp / mu)[None] * _one_minus_exp_over(a + sigma_t, dz)
-    d = sigma_s * (b_same / mu)[None] * _pair_exp(a, np.full_like(a, sigma_t), dz)
-    V = real_basis(q.n_mu, q.n_phi)
-    return Slab(to_real(R, V), to_real(T, V), to_real(u, V), to_real(d, V), math.exp(-sigma_t * dz))
-
-
-def thin_slab_extrapolated(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, dz: float) -> Slab:
-    """:func:`thin_slab` with its double scattering restored to second order (Richardson).
-
-    The exact-single-scattering slab misses c·Δ² of double scattering; two
-    halves doubled together miss c·Δ²/2. Twice the second minus the first
-    leaves an O(Δ³) error per thin slab, O(Δ²) after doubling.
-    """
-    whole = thin_slab(a, sigma_t, sigma_s, phases, q, dz)
-    halves = _double(thin_slab(a, sigma_t, sigma_s, phases, q, 0.5 * dz))
-    return Slab(2 * halves.R - whole.R, 2 * halves.T - whole.T, 2 * halves.u - whole.u, 2 * halves.d - whole.d,
-                halves.e)
-
-
 def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Batched matrix–vector product (K, N, N) · (K, N)."""
     return np.einsum("kij,kj->ki", A, v)
 
 
-def _double(s: Slab) -> Slab:
-    """Two copies of ``s`` on top of each other."""
-    eye = np.eye(s.R.shape[-1])
-    X = np.linalg.inv(eye - s.R @ s.R)
-    D = _mv(X, s.d + s.e * _mv(s.R, s.u))
-    U = s.e * s.u + _mv(s.R, D)
-    TX = s.T @ X
-    TXR = TX @ s.R
-    return Slab(
-        R=s.R + TXR @ s.T,
-        T=TX @ s.T,
-        u=s.u + _mv(s.T, U),
-        d=s.e * s.d + _mv(s.T, D),
-        e=s.e * s.e,
-    )
+def eigen_slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
+    """:func:`slab` from the eigenmodes of the discrete-ordinates equations (:mod:`.discrete_ordinates`)."""
+    same, opp, b_same, b_opp = phases
+    V = real_basis(q.n_mu, q.n_phi)
+    scatter = sigma_s * (same * q.w[None, :] / q.mu[:, None])
+    alpha0 = (V.conj().T @ (np.diag(sigma_t / q.mu) - scatter) @ V).real
+    transverse = (V.conj().T @ np.diag(1j * q.sx / q.mu) @ V).real  # the i k sx / μ term per unit k
+    alpha = alpha0[None] + np.asarray(k, dtype=float)[:, None, None] * transverse[None]
+    beta = (V.conj().T @ (sigma_s * (opp * q.w[None, :] / q.mu[:, None])) @ V).real
+    m_down = (sigma_s * b_same / q.mu) @ V.conj()
+    m_up = (sigma_s * b_opp / q.mu) @ V.conj()
+    R, T, u, d = slab_operators(alpha, beta, m_down.real, m_up.real, sigma_t, thickness_mm)
+    e = 0.0 if math.isinf(thickness_mm) else math.exp(-sigma_t * thickness_mm)
+    return Slab(R, T, u, d, e)
 
 
-def thin_depth(sigma_t: float, sigma_s: float) -> float:
-    """σs·Δ of the starting thin slab: :data:`THIN`, or less in a nearly conservative medium.
-
-    The extrapolated thin slab loses O(Δ²) of the light per unit optical depth, a spurious absorption of
-    ~5Δ² against the medium's own 1 − ω (measured: a σa = 0 half-space reflected 0.993 at Δ = 10⁻³, 0.9993 at
-    10⁻⁴, 1.0000 at 10⁻⁶; ω = 0.999 was 2.3·10⁻⁴ low). Δ = √(10⁻⁴ (1 − ω)) keeps it near 0.05 % of the real
-    absorption; media with 1 − ω ≥ 10⁻² keep 10⁻³ and its cost (skin's dermis in the red, 1 − ω ~ 3·10⁻³, one
-    doubling more).
-    """
-    return float(min(THIN, max(THIN_FLOOR, math.sqrt(1e-4 * max(1.0 - sigma_s / sigma_t, 0.0)))))
-
-
-def slab(a: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
-    """Operators of a slab of any thickness (``inf``: until transmission has died out), by doubling."""
-    if sigma_s <= 0.0:  # no scattering: attenuation only
-        K, N = a.shape
-        zeros = np.zeros((K, N, N))
-        if math.isinf(thickness_mm):
-            return Slab(zeros, zeros.copy(), np.zeros((K, N)), np.zeros((K, N)), 0.0)
-        T = np.zeros((K, N, N), dtype=complex)
-        T[:, np.arange(N), np.arange(N)] = np.exp(-a * thickness_mm)
-        T = to_real(T, real_basis(q.n_mu, q.n_phi))
-        return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
-    if math.isinf(thickness_mm):  # double until nothing gets through; frequencies that are done drop out
-        s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, thin_depth(sigma_t, sigma_s) / sigma_s)
-        R, u = s.R.copy(), s.u.copy()
-        active = np.arange(a.shape[0])
-        for _ in range(MAX_DOUBLINGS):
-            s = _double(s)
-            R[active], u[active] = s.R, s.u
-            done = (np.abs(s.T).max(axis=(1, 2)) < CONVERGED) & (np.abs(s.d).max(axis=1) < CONVERGED)
-            if done.all():
-                break
-            keep = ~done
-            active = active[keep]
-            s = Slab(s.R[keep], s.T[keep], s.u[keep], s.d[keep], s.e)
-        return Slab(R, np.zeros_like(R), u, np.zeros_like(u), 0.0)
-    n = max(0, math.ceil(math.log2(max(sigma_s * thickness_mm / thin_depth(sigma_t, sigma_s), 1.0))))
-    s = thin_slab_extrapolated(a, sigma_t, sigma_s, phases, q, thickness_mm / 2**n)
-    for _ in range(n):
-        s = _double(s)
-    return s
+def slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
+    """Operators of a homogeneous slab of any thickness (``inf``: a half-space) on frequencies ``k`` (1/mm)."""
+    if sigma_s > 0.0:
+        return eigen_slab(k, sigma_t, sigma_s, phases, q, thickness_mm)
+    K, N = len(k), q.mu.size  # no scattering: attenuation only
+    zeros = np.zeros((K, N, N))
+    if math.isinf(thickness_mm):
+        return Slab(zeros, zeros.copy(), np.zeros((K, N)), np.zeros((K, N)), 0.0)
+    a = (sigma_t + 1j * np.asarray(k, dtype=float)[:, None] * q.sx[None, :]) / q.mu[None, :]
+    T = np.zeros((K, N, N), dtype=complex)
+    T[:, np.arange(N), np.arange(N)] = np.exp(-a * thickness_mm)
+    T = to_real(T, real_basis(q.n_mu, q.n_phi))
+    return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
 
 
 @dataclass
@@ -352,6 +274,29 @@ class Interior:
     def of(s: Slab) -> "Interior":
         """A homogeneous slab, the same from both sides."""
         return Interior(s.R, s.T, s.R, s.T, s.u, s.d, s.u, s.d, s.e)
+
+
+def _cover(a: Interior, R_b: np.ndarray, u_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, u) of ``a`` on top of a body lit from the top only (reflection R_b, beam response u_b).
+
+    Half of :func:`_add` (one inverse instead of two): what a stack on a half-space needs, since nothing lights it
+    from below.
+    """
+    Xu = np.linalg.inv(np.eye(a.Rt.shape[-1])[None] - R_b @ a.Rb)  # upward light at the interface, all bounces
+    U = _mv(Xu, a.e * u_b + _mv(R_b, a.dt))
+    return a.Rt + a.Tb @ Xu @ R_b @ a.Tt, a.ut + _mv(a.Tb, U)
+
+
+@lru_cache(maxsize=64)
+def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float
+          ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """(Fresnel reflection operator, flux leaving per unit radiance — real basis —, F at normal incidence, flux
+    leaving per direction) of a face of relative index η on that quadrature (cached)."""
+    q, V = quadrature(n_mu, n_phi, mu_c), real_basis(n_mu, n_phi)
+    F = fresnel_unpolarised(q.mu, eta)
+    F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
+    leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
+    return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
 
 
 def _add(a: Interior, b: Interior) -> Interior:
@@ -384,8 +329,7 @@ def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: fl
     f, _ = delta_m(g, legendre_order(n_mu, n_phi))
     ss_m = sigma_s * (1.0 - f)
     st_m = sa + ss_m
-    a = (st_m + 1j * k * q.sx[None, :]) / q.mu[None, :]
-    return Interior.of(slab(a, st_m, ss_m, _phases(n_mu, n_phi, mu_c, g), q, thickness_mm))
+    return Interior.of(slab(np.array([k]), st_m, ss_m, _phases(n_mu, n_phi, mu_c, g), q, thickness_mm))
 
 
 @lru_cache(maxsize=256)
@@ -413,8 +357,7 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     order = legendre_order(n_mu, n_phi)
     k = np.asarray(k, dtype=float)
     N = q.mu.size
-    V = real_basis(n_mu, n_phi)
-    inner = None
+    parts = []
     ss = None
     for i, layer in enumerate(stack.layers):
         sa, sigma_s, g = layer.scattering(c)
@@ -422,27 +365,26 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
         ss_m = sigma_s * (1.0 - f)
         st_m = sa + ss_m
         phases = _phases(n_mu, n_phi, mu_c, g)
-        a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
         if k.size == 1:  # totals: a skin table varies one layer at a time, so the other's operators are reused
-            part = _totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c)
+            parts.append(_totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c))
         else:
-            part = Interior.of(slab(a, st_m, ss_m, phases, q, layer.thickness_mm))
-        inner = part if inner is None else _add(inner, part)
+            parts.append(Interior.of(slab(k, st_m, ss_m, phases, q, layer.thickness_mm)))
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
+            a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
                 if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
-    semi = stack.layers[-1].is_semi_infinite
-
-    def face(eta: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-        """(Fresnel reflection operator, flux leaving per unit radiance — real basis —, F at normal
-        incidence, flux leaving per direction)."""
-        F = fresnel_unpolarised(q.mu, eta)
-        F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
-        leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
-        return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
-
-    F_t, out_t, F_t0, leave_t = face(eta_top)
-    F_b, out_b, F_b0, _ = (np.zeros((N, N)), np.zeros(N), 0.0, None) if semi else face(eta_bot)
+    F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top)
+    R_ss = (ss @ leave_t).real
+    if stack.layers[-1].is_semi_infinite:  # lit from the top only: fold the layers onto the half-space
+        R_in, u_in = parts[-1].Rt, parts[-1].ut
+        for part in reversed(parts[:-1]):
+            R_in, u_in = _cover(part, R_in, u_in)
+        U = np.linalg.solve(np.eye(N)[None] - R_in @ F_t[None], u_in[..., None])[..., 0]
+        return U @ out_t - R_ss, np.zeros_like(R_ss), 0.0, R_ss, 0.0
+    inner = parts[0]
+    for part in parts[1:]:
+        inner = _add(inner, part)
+    F_b, out_b, F_b0, _ = _face(n_mu, n_phi, mu_c, eta_bot)
     e = inner.e
     beam_down = 1.0 / (1.0 - F_t0 * F_b0 * e * e)  # the beam bouncing between the faces
     beam_up = F_b0 * e * beam_down
@@ -455,14 +397,12 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     U, D = X[:, :N], X[:, N:]
     R_hat = U @ out_t + (1.0 - F_t0) * e * beam_up
     T_hat = D @ out_b
-    R_ss = (ss @ leave_t).real
-    coll = r_coll = 0.0
-    if not semi:  # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
-        e_true = e * math.exp(-_beam_log_ratio(stack, c, order))  # underflows to 0, never overflows
-        bounce = 1.0 / (1.0 - F_t0 * F_b0 * e_true * e_true)
-        coll = (1.0 - F_b0) * e_true * bounce
-        r_coll = (1.0 - F_t0) * F_b0 * e_true * e_true * bounce
-        T_hat = T_hat + ((1.0 - F_b0) * e * beam_down - coll)
+    # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
+    e_true = e * math.exp(-_beam_log_ratio(stack, c, order))  # underflows to 0, never overflows
+    bounce = 1.0 / (1.0 - F_t0 * F_b0 * e_true * e_true)
+    coll = (1.0 - F_b0) * e_true * bounce
+    r_coll = (1.0 - F_t0) * F_b0 * e_true * e_true * bounce
+    T_hat = T_hat + ((1.0 - F_b0) * e * beam_down - coll)
     return R_hat - R_ss - r_coll, T_hat, float(coll), R_ss, float(r_coll)
 
 

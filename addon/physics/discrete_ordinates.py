@@ -1,0 +1,73 @@
+"""Reflection and transmission of one homogeneous slab from the eigenmodes of the discrete-ordinates equations.
+
+In a homogeneous layer, with L⁺ the downward and L⁻ the upward radiance on the N directions of one hemisphere
+(quadrature weights in the operators), the transport equation per spatial frequency is
+
+    dL⁺/dz = −α L⁺ + β L⁻ + m⁺ e^{−σt z},      dL⁻/dz = α L⁻ − β L⁺ − m⁻ e^{−σt z},
+
+α = M⁻¹(σt + i k sx − σs P_same W), β = M⁻¹ σs P_opp W, m± the once-scattered normal beam. Mirror symmetry in z
+(L⁺ ↔ L⁻) halves the eigenproblem (Stamnes & Swanson 1981, the DISORT reduction): X = L⁺ + L⁻ obeys
+X″ = (α + β)(α − β) X, so its N eigenvalues λ² give the decaying modes X = x e^{−λz}, Y = L⁺ − L⁻ = λ(α + β)⁻¹ x.
+Each mode has a mirror image decaying from the bottom face, and the slab's operators follow from two N × N
+solves (:func:`slab_operators`); a half-space is the limit where the mirror images vanish. This is exact for the
+discretised directions at any optical thickness, conservative media included, with no thin starting layer and no
+doubling to depth (which lost ~Δ² of the light per unit optical depth and needed ~25 steps for a dermis).
+
+Units: 1/mm for the operators, mm for the thickness.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Relative distance below which the beam's decay rate σt counts as one of the modes' (the particular solution is
+#: then resonant): the beam's rate is moved by this much, an O(10⁻⁷) change in what the beam scatters.
+RESONANCE = 1e-7
+
+
+def _solve_right(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """B A⁻¹ for stacks of square matrices."""
+    return np.swapaxes(np.linalg.solve(np.swapaxes(A, -1, -2), np.swapaxes(B, -1, -2)), -1, -2)
+
+
+def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t: float,
+                   thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R, T, u, d) of a slab lit from the top (the same from the bottom by symmetry); ``inf`` for a half-space.
+
+    ``alpha`` (K, N, N), ``beta`` (N, N) or (K, N, N): the generator above in a basis where it is real.
+    ``m_down``, ``m_up`` (N,): σs p(beam → direction)/μ for a unit-flux normal beam. R, T (K, N, N) map incident
+    to leaving radiance (T with the unscattered diagonal); u, d (K, N): radiance leaving the top and the bottom
+    for the beam, which is attenuated as e^{−σt z} (1/mm).
+    """
+    plus, minus = alpha + beta, alpha - beta
+    lam2, x = np.linalg.eig(plus @ minus)
+    lam = np.sqrt(lam2.astype(complex))  # principal root: Re λ ≥ 0, the modes decaying into the slab
+    y = lam[:, None, :] * (np.linalg.inv(plus) @ x)
+    P, Q = 0.5 * (x + y), 0.5 * (x - y)  # downward and upward radiance of each mode at its own face
+    decay = None if math.isinf(thickness_mm) else np.exp(-lam * thickness_mm)
+    if math.isinf(thickness_mm):
+        g_sum = g_diff = _solve_right(P, Q)  # R (T = 0)
+    else:
+        PD, QD = P * decay[:, None, :], Q * decay[:, None, :]
+        g_sum = _solve_right(P + QD, Q + PD)  # R + T
+        g_diff = _solve_right(P - QD, Q - PD)  # R − T
+    R, T = 0.5 * (g_sum + g_diff), 0.5 * (g_sum - g_diff)
+    # the beam: particular solution Z e^{−σt z} (off resonance), then the modes that cancel it at the faces
+    s = sigma_t
+    gap = np.min(np.abs(lam2 - s * s)) if lam2.size else 1.0
+    if gap < RESONANCE * s * s:
+        s *= 1.0 + 10 * RESONANCE
+    N = alpha.shape[-1]
+    m_sum, m_diff = m_down + m_up, m_down - m_up
+    rhs = np.einsum("kij,j->ki", plus, m_sum) + s * m_diff[None]
+    z_x = np.linalg.solve(plus @ minus - s * s * np.eye(N)[None], rhs[..., None])[..., 0]
+    z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum[None]) / s
+    z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
+    beam = 0.0 if math.isinf(thickness_mm) else math.exp(-s * thickness_mm)
+    a, b = -z_down - z_up * beam, -z_down + z_up * beam
+    ga, gb = np.einsum("kij,kj->ki", g_sum, a), np.einsum("kij,kj->ki", g_diff, b)
+    u = z_up + 0.5 * (ga + gb)
+    d = z_down * beam + 0.5 * (ga - gb)
+    return R.real, T.real, u.real, d.real
