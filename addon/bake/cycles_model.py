@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -130,21 +130,50 @@ class Response:
     def total_at(self, A) -> np.ndarray:
         return np.interp(A, self.albedo, self.total)
 
+    @cached_property
+    def _extended(self) -> tuple[np.ndarray, np.ndarray]:
+        """The grid in ln a/r and the CDF rows, extended by 0 eight units below and the total one unit above."""
+        xs = np.log(self.a_over_r)
+        gx = np.concatenate([[xs[0] - 8.0], xs, [xs[-1] + 1.0]])
+        return gx, np.concatenate([np.zeros((self.albedo.size, 1)), self.cdf, self.total[:, None]], axis=1)
+
     def cdf_at(self, A, a_over_r) -> np.ndarray:
         """C(a/r; A) for scalar A and an array of a/r (0 below the grid, the total above)."""
-        A = float(np.clip(A, self.albedo[0], self.albedo[-1]))
-        i = int(np.clip(np.searchsorted(self.albedo, A) - 1, 0, self.albedo.size - 2))
-        t = (A - self.albedo[i]) / (self.albedo[i + 1] - self.albedo[i])
-        rows = np.vstack([self.cdf[i], self.cdf[i + 1]])
-        tot = np.array([self.total[i], self.total[i + 1]])
+        a_over_r = np.asarray(a_over_r, dtype=float)
+        return self.cdf_many(np.array([float(A)]), a_over_r.reshape(1, -1))[0].reshape(a_over_r.shape)
+
+    def cdf_many(self, A: np.ndarray, a_over_r: np.ndarray) -> np.ndarray:
+        """C(a/r; A) (M, P) for albedos A (M,) and a/r (M, P): bilinear in A and ln a/r, from 0 one unit of
+        ln a/r below the grid (8 units) to the total one unit above it, 0 below and the total beyond."""
+        return self.cdf_with_slopes(A, a_over_r)[0]
+
+    def cdf_with_slopes(self, A: np.ndarray, a_over_r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(C, ∂C/∂A, ∂C/∂ln(a/r)), each (M, P), of :meth:`cdf_many`'s interpolant (one-sided at its nodes)."""
+        nA = self.albedo.size
+        A = np.clip(np.asarray(A, dtype=float), self.albedo[0], self.albedo[-1])
+        i = np.clip(np.searchsorted(self.albedo, A) - 1, 0, nA - 2)
+        dA = (self.albedo[i + 1] - self.albedo[i])[:, None]
+        t = (A[:, None] - self.albedo[i][:, None]) / dA
+        gx, gy = self._extended
         x = np.log(np.maximum(np.asarray(a_over_r, dtype=float), 1e-300))
-        xs = np.log(self.a_over_r)
-        vals = []
-        for row, T in zip(rows, tot):
-            grid_x = np.concatenate([[xs[0] - 8.0], xs, [xs[-1] + 1.0]])
-            grid_y = np.concatenate([[0.0], row, [T]])
-            vals.append(np.interp(x, grid_x, grid_y, left=0.0, right=T))
-        return (1 - t) * vals[0] + t * vals[1]
+        j = np.clip(np.searchsorted(gx, x, side="right") - 1, 0, gx.size - 2)
+        dx = gx[j + 1] - gx[j]
+        u = (x - gx[j]) / dx
+        below, above = x < gx[0], x > gx[-1]
+
+        def row(ii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            y0, y1 = gy[ii[:, None], j], gy[ii[:, None], j + 1]
+            value = np.where(below, 0.0, np.where(above, self.total[ii][:, None], y0 + u * (y1 - y0)))
+            return value, np.where(below | above, 0.0, (y1 - y0) / dx)
+
+        (v0, s0), (v1, s1) = row(i), row(i + 1)
+        return (1 - t) * v0 + t * v1, (v1 - v0) / dA, (1 - t) * s0 + t * s1
+
+    def total_slope(self, A) -> np.ndarray:
+        """∂T/∂A of :meth:`total_at` (piecewise linear; the right segment at a node)."""
+        A = np.clip(np.asarray(A, dtype=float), self.albedo[0], self.albedo[-1])
+        i = np.clip(np.searchsorted(self.albedo, A, side="right") - 1, 0, self.albedo.size - 2)
+        return (self.total[i + 1] - self.total[i]) / (self.albedo[i + 1] - self.albedo[i])
 
     def albedo_for_total(self, target: float) -> tuple[float, bool]:
         """Base Color whose rendered total is ``target``; (A, reachable)."""

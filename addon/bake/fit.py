@@ -74,15 +74,19 @@ def comparison_radii(r_mm: np.ndarray, cdf: np.ndarray, total: np.ndarray, r_min
 def _one_lobe(resp: Response, total: float, radii: np.ndarray, tc: np.ndarray):
     A, ok = resp.albedo_for_total(total)
 
-    def err(log_r):
-        return float(np.max(np.abs(resp.cdf_at(A, radii / np.exp(log_r)) - tc)) / total)
+    def errors(log_r: np.ndarray) -> np.ndarray:
+        scan = resp.cdf_many(np.full(log_r.size, A), radii[None, :] / np.exp(log_r)[:, None])
+        return np.max(np.abs(scan - tc[None, :]), axis=1) / total
 
+    # the error is piecewise smooth in ln r: a scan of 241 radii over 10⁻³…10³ mm, then two finer scans around the
+    # best (41 points over its two neighbours' span each: the last step is 1.4·10⁻⁴ in ln r, 0.014 % in radius)
     grid = np.linspace(np.log(1e-3), np.log(1e3), 241)
-    vals = [err(x) for x in grid]
-    i = int(np.argmin(vals))
-    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
-    res = optimize.minimize_scalar(err, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
-    return A, float(np.exp(res.x)), ok
+    for _ in range(3):
+        vals = errors(grid)
+        i = int(np.argmin(vals))
+        best = float(grid[i])
+        grid = np.linspace(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)], 41)
+    return A, float(np.exp(best)), ok
 
 
 def fit_lobes(resp: Response, totals: np.ndarray, radii: np.ndarray, tcdf: np.ndarray, n_lobes: int) -> FitResult:
@@ -103,11 +107,11 @@ def fit_lobes(resp: Response, totals: np.ndarray, radii: np.ndarray, tcdf: np.nd
 
 
 def mixture_cdf(resp: Response, lobes: list[Lobe], radii: np.ndarray) -> np.ndarray:
-    out = np.zeros_like(radii)
-    for lobe in lobes:
-        for c in range(radii.shape[0]):
-            out[c] += lobe.weight * resp.cdf_at(lobe.albedo[c], radii[c] / lobe.radius_mm[c])
-    return out
+    """Σ_lobes w · C(r / radius; A) per channel (C, P): one vectorised lookup for all lobes and channels."""
+    A = np.concatenate([np.asarray(lobe.albedo, dtype=float) for lobe in lobes])
+    a_over_r = np.concatenate([radii / np.asarray(lobe.radius_mm, dtype=float)[:, None] for lobe in lobes])
+    w = np.repeat([float(lobe.weight) for lobe in lobes], radii.shape[0])[:, None]
+    return (w * resp.cdf_many(A, a_over_r)).reshape(len(lobes), *radii.shape).sum(axis=0)
 
 
 def _multi(resp, totals, radii, tcdf, n, A1, r1) -> list[Lobe]:
@@ -122,18 +126,46 @@ def _multi(resp, totals, radii, tcdf, n, A1, r1) -> list[Lobe]:
         r = np.exp(x[n - 1 + n * C:]).reshape(n, C)
         return w, A, r
 
-    def residuals(x):
+    P = radii.shape[1]
+
+    def evaluate(x):
+        """Residuals (the CDF misfit per channel and radius, then the stiff totals) and their Jacobian."""
         w, A, r = unpack(x)
-        lobes = [Lobe(w[j], A[j], r[j]) for j in range(n)]
-        m = mixture_cdf(resp, lobes, radii)
-        tot = sum(lobe.weight * resp.total_at(lobe.albedo) for lobe in lobes)
-        return np.concatenate([((m - tcdf) / totals[:, None]).ravel(), 10.0 * (tot / totals - 1)])
+        a_over_r = (radii[None, :, :] / r[:, :, None]).reshape(n * C, P)
+        val, d_a, d_x = (v.reshape(n, C, P) for v in resp.cdf_with_slopes(A.ravel(), a_over_r))
+        m = np.einsum("j,jcp->cp", w, val)
+        tj = resp.total_at(A.ravel()).reshape(n, C)
+        tot = w @ tj
+        res = np.concatenate([((m - tcdf) / totals[:, None]).ravel(), 10.0 * (tot / totals - 1)])
+        jac = np.zeros((C * P + C, x.size))
+        scale_m, scale_t = 1.0 / totals[:, None], 10.0 / totals
+        for i in range(1, n):  # ∂w_j/∂z_i = w_j (δ_ij − w_i)
+            jac[:C * P, i - 1] = (w[i] * (val[i] - m) * scale_m).ravel()
+            jac[C * P:, i - 1] = w[i] * (tj[i] - tot) * scale_t
+        slope_t = resp.total_slope(A.ravel()).reshape(n, C)
+        rows = np.arange(C)[:, None] * P + np.arange(P)[None, :]
+        for j in range(n):
+            for c in range(C):
+                col_a, col_r = n - 1 + j * C + c, n - 1 + n * C + j * C + c
+                jac[rows[c], col_a] = w[j] * d_a[j, c] * scale_m[c, 0]
+                jac[rows[c], col_r] = -w[j] * d_x[j, c] * scale_m[c, 0]  # ln(a/r) falls as ln r grows
+                jac[C * P + c, col_a] = w[j] * slope_t[j, c] * scale_t[c]
+        return res, jac
+
+    cache: dict = {}
+
+    def residuals(x):
+        cache["x"], (cache["res"], cache["jac"]) = x.copy(), evaluate(x)
+        return cache["res"]
+
+    def jacobian(x):
+        return cache["jac"] if "x" in cache and np.array_equal(cache["x"], x) else evaluate(x)[1]
 
     x0 = np.concatenate([np.zeros(n - 1), np.tile(A1, n), np.log(np.outer(spread, r1)).ravel()])
     lb = np.concatenate([np.full(n - 1, -6.0), np.full(n * C, a_lo), np.full(n * C, np.log(1e-4))])
     ub = np.concatenate([np.full(n - 1, 6.0), np.full(n * C, a_hi), np.full(n * C, np.log(1e4))])
-    res = optimize.least_squares(residuals, np.clip(x0, lb + 1e-9, ub - 1e-9), bounds=(lb, ub), max_nfev=400,
-                                 x_scale="jac")
+    res = optimize.least_squares(residuals, np.clip(x0, lb + 1e-9, ub - 1e-9), jac=jacobian, bounds=(lb, ub),
+                                 max_nfev=400, x_scale="jac")
     w, A, r = unpack(res.x)
     order = np.argsort(-w)
     return [Lobe(float(w[j]), A[j], r[j]) for j in order]
