@@ -278,3 +278,34 @@ def test_a_forward_peak_no_setting_resolves_is_named():
         prof = compute_profile(_one(0.99, g, math.inf, 1.4), None, model="transport")
         assert any("forward peak" in w for w in prof.warnings) == named, (g, prof.warnings)
     assert tr.setting_warning(_one(0.99, 0.95, math.inf, 1.4), 1e-4).startswith("anisotropy g = 0.95")
+
+
+@pytest.mark.parametrize("g", [0.8, 0.9])
+def test_phase_matrices_conserve_energy_and_stay_reciprocal(g):
+    """Issue #13 defect 3: after the split at the critical angle each μ sub-rule has N_μ/2 nodes, so the δ-M series
+    is integrated only approximately (columns summed to 0.992–1.012 at 4 × 6); dividing each column by its sum made
+    P(i←j) ≠ P(j←i). Reciprocity (the HG phase function depends on the angle between the directions only) and unit
+    scattering probability must both hold exactly."""
+    q = tr.quadrature(4, 6, (tr.critical_cosine(1.4),))
+    same, opp, _, _ = tr.phase_matrices(q, tr.delta_m(g, tr.legendre_order(4, 6))[1])
+    assert np.allclose((same + opp).T @ q.w, 1.0, atol=1e-12)
+    assert np.abs(same - same.T).max() < 1e-14 and np.abs(opp - opp.T).max() < 1e-14
+
+
+def test_slab_reflection_is_reciprocal():
+    """Helmholtz reciprocity of the solved slab: the BRDF R_ij / (μ_j w_j) of a finite forward-scattering slab (k = 0,
+    back in the direction basis) is symmetric, and its eigenmode operators agree with adding the slab's two halves."""
+    n_mu, n_phi, g = 4, 6, 0.8
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(n_mu, n_phi, mu_c)
+    phases = tr._phases(n_mu, n_phi, mu_c, g)
+    V = tr.real_basis(n_mu, n_phi)
+    k = np.array([0.0, 3.0])
+    whole = tr.slab(k, 1.0, 0.9, phases, q, 1.0)
+    R = (V @ whole.R[0] @ V.conj().T).real
+    brdf = R / (q.mu * q.w)[None, :]
+    assert np.abs(brdf - brdf.T).max() < 1e-10 * np.abs(brdf).max()
+    half = tr.Interior.of(tr.slab(k, 1.0, 0.9, phases, q, 0.5))
+    both = tr._add(half, half)
+    for mine, added in ((whole.R, both.Rt), (whole.T, both.Tt), (whole.u, both.ut), (whole.d, both.dt)):
+        assert np.allclose(mine, added, atol=1e-10)
