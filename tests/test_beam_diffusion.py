@@ -179,3 +179,25 @@ def test_collimated_transmission_is_the_unscattered_beam_in_every_model():
         assert energy == pytest.approx(float(p.T_total[0] - p.T_collimated[0]), rel=0.01), model
         if model == "pbd-ad":
             assert float(p.T_total[0]) == pytest.approx(float(t_ad[0]), rel=1e-6)
+
+
+def test_totals_only_energy_guard_is_a_warning():
+    """Issue #13 defect 7: plain pbd double-counts near the entry point of a thin, bright slab (R + T > 1 before the
+    guard); the totals-only path scaled R down silently. Now it warns, names the model and keeps R + T ≤ 1, and a
+    profile of the same stack says the same in its warnings."""
+    import warnings
+
+    from multilayer_skin.addon.physics.beam_stack import EnergyGuardWarning
+    from multilayer_skin.addon.physics.layers import Layer, Stack
+    from multilayer_skin.addon.physics.models import get_model
+    from multilayer_skin.addon.physics.profile import compute_profile
+
+    stack = Stack((Layer.create([0.1], sigma_s=[9.9], g=[0.0], thickness_mm=0.1, eta=1.0),), 1.0)
+    get_model("pbd").clear_caches()
+    with pytest.warns(EnergyGuardWarning, match="pbd R \\+ T exceeded 1"):
+        R, T = get_model("pbd").totals(stack)
+    assert float(R[0] + T[0]) <= 1.0 + 1e-12
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnergyGuardWarning)
+        prof = compute_profile(stack, model="pbd")
+    assert any("R + T exceeded 1" in w for w in prof.warnings)

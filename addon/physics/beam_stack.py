@@ -63,7 +63,7 @@ def beam_totals(stack: Stack, model: str = "pbd-ad") -> tuple[np.ndarray, np.nda
     spec = beam_stack_spectra(stack, np.array([0.0]), model)
     R = spec.R_down[:, 0] + single_scattering_totals(stack)
     T = spec.T_down[:, 0] + spec.T_collimated
-    return R * energy_guard(R, T), T
+    return guarded_totals(R, T, model)
 
 
 def beam_stack_spectra(stack: Stack, k: np.ndarray, model: str = "pbd-ad") -> StackSpectra:
@@ -115,7 +115,25 @@ def unscattered(stack: Stack) -> np.ndarray:
 
 
 
+class EnergyGuardWarning(UserWarning):
+    """A model's R + T exceeded 1 and R was scaled down (:func:`guarded_totals`)."""
+
+
 def energy_guard(R_total: np.ndarray, T_total: np.ndarray) -> np.ndarray:
     """Factor (C,) for R so that R + T ≤ 1: plain ``pbd`` can double-count near the entry point."""
     over = R_total + T_total > 1.0
     return np.where(over, np.maximum(1.0 - T_total, 0.0) / np.maximum(R_total, 1e-300), 1.0)
+
+
+def guarded_totals(R_total: np.ndarray, T_total: np.ndarray, model: str) -> tuple[np.ndarray, np.ndarray]:
+    """(R, T) with R scaled so that R + T ≤ 1, for the totals-only paths, which have no ``warnings`` list: each
+    rescaling is an :class:`EnergyGuardWarning` naming the model, the channels and how much (a profile reports the
+    same in its ``warnings``)."""
+    f = energy_guard(R_total, T_total)
+    if np.any(f < 1.0):
+        import warnings
+
+        warnings.warn(EnergyGuardWarning(
+            f"the {model} R + T exceeded 1 in {int(np.sum(f < 1.0))} channel(s): R scaled down to 1 - T (by up to "
+            f"{100 * (1 - float(f.min())):.3g} %)"), stacklevel=3)
+    return R_total * f, T_total

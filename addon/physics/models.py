@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .beam_stack import (beam_stack_spectra, beam_totals, energy_guard, single_scattering_profile,
+from .beam_stack import (beam_stack_spectra, beam_totals, guarded_totals, single_scattering_profile,
                          single_scattering_totals)
 from .layers import Stack
 from .multipole import slab_profile_images, slab_spectra
@@ -232,7 +232,7 @@ class Transport(ProfileModel):
         ms, tt, coll, r_coll = transport_spectra(stack, np.array([0.0]), tolerance)
         R = ms[:, 0] + ss_totals(stack, tolerance) + r_coll
         T = tt[:, 0] + coll
-        return R * energy_guard(R, T), T
+        return guarded_totals(R, T, self.name)
 
     def notes(self, stack, tolerance):
         from .transport import setting_warning
