@@ -309,3 +309,19 @@ def test_slab_reflection_is_reciprocal():
     both = tr._add(half, half)
     for mine, added in ((whole.R, both.Rt), (whole.T, both.Tt), (whole.u, both.ut), (whole.d, both.dt)):
         assert np.allclose(mine, added, atol=1e-10)
+
+
+def test_the_profile_says_where_its_near_field_is_resolved():
+    """Issue #13 defect 6: the default directions under-resolve the multiply scattered near field. The profile's
+    grid names the radius from which R(r) is within 5 % of the finest setting, and it is true there — while inside
+    it the default is more than 5 % off somewhere (so the radius is not a formality)."""
+    stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (450.0, 550.0, 650.0))
+    r = np.geomspace(1e-3, 0.3, 40)
+    default = compute_profile(stack, r, model="transport")
+    finest = compute_profile(stack, r, model="transport", tolerance=1e-10)
+    r0 = default.grid["near_field_resolved_from_mm"]
+    assert 0.005 < r0 < 0.05  # one mean free path of the epidermis
+    err = np.abs(default.R / finest.R - 1).max(axis=0)
+    assert err[r >= r0].max() < 0.05
+    assert err[r < r0].max() > 0.05
+    assert finest.grid["near_field_resolved_from_mm"] == 0.0

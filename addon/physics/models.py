@@ -89,6 +89,10 @@ class ProfileModel:
         """Warnings about this model's accuracy on ``stack`` at ``tolerance`` that the profile should carry."""
         return []
 
+    def grid_info(self, stack: Stack, tolerance: float) -> dict:
+        """Numbers about the solution's resolution for the profile's ``grid`` (none by default)."""
+        return {}
+
     def check(self, stack: Stack) -> None:
         """Refuse a stack the model cannot describe and has no fallback for (InputError)."""
         if self.supports.one_semi_infinite_layer and (len(stack.layers) != 1 or not stack.layers[0].is_semi_infinite):
@@ -233,6 +237,11 @@ class Transport(ProfileModel):
         R = ms[:, 0] + ss_totals(stack, tolerance) + r_coll
         T = tt[:, 0] + coll
         return guarded_totals(R, T, self.name)
+
+    def grid_info(self, stack, tolerance):
+        from .transport import near_field_resolved_from
+
+        return {"near_field_resolved_from_mm": near_field_resolved_from(stack, tolerance)}
 
     def notes(self, stack, tolerance):
         from .transport import setting_warning

@@ -299,6 +299,7 @@ def compute_profile(
     if grid_tolerance != tolerance:
         prof.grid["refined_to"] = grid_tolerance
     prof.warnings += m.notes(stack, tolerance)
+    prof.grid.update(m.grid_info(stack, tolerance))
     prof.timing_ms = (time.perf_counter() - t0) * 1e3
     return prof
 

@@ -490,6 +490,24 @@ def setting_warning(stack: Stack, tolerance: float) -> str | None:
             "at f = 0.43 measured 7 % low in R)")
 
 
+#: Where R(r) of each angular setting (N_μ, N_φ) is within 5 % of the finest setting's, in mean free paths
+#: 1/σt of the top layer (shortest over channels). Measured on fitzpatrick_i/iii/vi at 40 nm steps: 4 × 6 is
+#: 8–10 % off at r ≈ 0.3–0.5 mean free paths (the multiply scattered near field, which its few directions
+#: resolve poorly) and within 4.2 % from one mean free path out; 6 × 8 within 2.9 % at every radius.
+NEAR_FIELD_RESOLVED = {(4, 6): 1.0, (6, 8): 0.0, (8, 10): 0.0}
+
+
+def near_field_resolved_from(stack: Stack, tolerance: float) -> float:
+    """Radius (mm) from which transport's R(r) at this tolerance's angular setting is within 5 % of the finest
+    setting's (:data:`NEAR_FIELD_RESOLVED`); 0 where it is at every radius. Single scattering, the largest part
+    of R(r) inside it, is exact at any setting."""
+    n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
+    top = stack.layers[0]
+    ell = min((1.0 / (sa + ss) for sa, ss, _ in (top.scattering(c) for c in range(stack.n_channels)) if sa + ss > 0),
+              default=0.0)
+    return float(NEAR_FIELD_RESOLVED.get((n_mu, n_phi), 0.0) * ell)
+
+
 def max_anisotropy(stack: Stack) -> float:
     """Largest |g| over layers and channels (0 for layers given with σs′ only)."""
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
