@@ -136,7 +136,10 @@ def _add_profile(sub) -> None:
                    help=f"{BEST_MODEL} (default: the best measured, see README) | multipole (the classic, fastest) | "
                         "dipole | multipole-ad | pbd | pbd-ad")
     p.add_argument("--combine", default="aware", help="aware (default) | symmetric")
-    p.add_argument("--tolerance", type=float, default=1e-4, help="relative error target of the totals (1e-4)")
+    p.add_argument("--tolerance", type=float, default=1e-4,
+                   help="relative error target of the k-grid and the radial extent (1e-4); with transport it also "
+                        "picks the directions (4x6 from 1e-5, 6x8 from 1e-7, else 8x10), whose own error on the "
+                        "totals the JSON's grid.angular_error_estimate gives")
     p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_profile)
@@ -185,6 +188,12 @@ def _cmd_profile(args) -> int:
                 k: spectral.to_json()[k] for k in ("R", "T", "R_total", "T_total", "T_collimated")}}
     if preset is not None:
         payload["preset"] = preset.name
+    if args.model == "transport":
+        from .physics.transport import angular_error_estimate
+        from .skin.parameters import skin_stack
+
+        stack = source if kind == "stack" else skin_stack(source, settings.wavelengths())
+        payload["grid"]["angular_error_estimate"] = angular_error_estimate(stack, args.tolerance)
     _emit(payload, args.json, lambda: _profile_table(prof))
     return 0
 

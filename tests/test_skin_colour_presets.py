@@ -263,6 +263,8 @@ def test_cli_presets_and_profile(tmp_path):
     res = cli("profile", "--preset", "fitzpatrick_ii", "--spectral", "--r-mm", "0,0.5", "--json")
     out = json.loads(res.stdout)
     assert out["channels"] == ["R", "G", "B"] and len(out["spectral"]["wavelengths_nm"]) == 21
+    assert out["model"] == "transport" and 0 < out["grid"]["angular_error_estimate"] < 0.02
+    assert 0.005 < out["grid"]["near_field_resolved_from_mm"] < 0.05
     res = cli("profile", "--melanin", "0.2", "--hemoglobin", "0.05", "--json", "--working-space", "ACEScg")
     assert res.returncode == 0 and json.loads(res.stdout)["working_space"] == "ACEScg"
     for bad in (["--preset", "nope"], ["--melanin", "0.9"], ["--working-space", "XYZ"]):

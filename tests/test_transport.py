@@ -325,3 +325,15 @@ def test_the_profile_says_where_its_near_field_is_resolved():
     assert err[r >= r0].max() < 0.05
     assert err[r < r0].max() > 0.05
     assert finest.grid["near_field_resolved_from_mm"] == 0.0
+
+
+def test_angular_error_estimate_is_the_error_against_adding_doubling():
+    """Issue #13 defect 4: the default tolerance picks 4 × 6 directions, which are 5 % off adding-doubling on a slab
+    of one mean free path at g = 0.8 (the floor of the setting bounds nothing). The estimate the profile CLI reports
+    (against the finest directions, at k = 0) must be that error, measured independently with iadpython."""
+    stack = _one(0.99, 0.8, 1.0, 1.4)
+    r_ad = float(stack_totals(stack)[0][0])
+    actual = abs(_totals(stack)[0] / r_ad - 1)
+    estimate = tr.angular_error_estimate(stack, 1e-4)
+    assert actual > 0.03 and estimate == pytest.approx(actual, abs=0.005)
+    assert tr.angular_error_estimate(stack, 1e-10) is None  # the finest setting has no finer reference

@@ -508,6 +508,35 @@ def near_field_resolved_from(stack: Stack, tolerance: float) -> float:
     return float(NEAR_FIELD_RESOLVED.get((n_mu, n_phi), 0.0) * ell)
 
 
+@one_blas_thread
+def angular_error_estimate(stack: Stack, tolerance: float) -> float | None:
+    """Relative difference (largest over channels) of the total reflectance at this tolerance's angular setting
+    and at the finest row of :data:`SETTINGS`: an a-posteriori estimate of the totals' angular error, which the
+    setting's floor does not bound (4 × 6 was 0.5–0.8 % off the finest on skin and up to 5 % on a slab of one mean
+    free path at g 0.8–0.9; the next finer row is no reference: 6 × 8 is itself 0.3–0.5 % off on skin). Cheap: one
+    frequency (k = 0) per channel. None at the finest setting."""
+    n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
+    rows = [row[1:3] for row in SETTINGS]
+    if (n_mu, n_phi) not in rows or rows.index((n_mu, n_phi)) == len(rows) - 1:
+        return None
+    finer = rows[-1]
+
+    def total(setting: tuple[int, int]) -> np.ndarray:
+        out = []
+        for c in range(stack.n_channels):
+            key = tuple(_layer_key(layer, c) for layer in stack.layers)
+            ms, _, _, r_coll = _channel_cached(key, stack.outside_eta, stack.below_eta, (0.0,), *setting)
+            sa, ss, g, eta, d, _ = _top_single_scattering(stack, c, tolerance)
+            order = legendre_order(*setting)
+            st = sa + (1.0 - delta_m(g, order)[0]) * ss
+            out.append(float(ms[0]) + single_scattering_total(sa, ss, g, eta, d, st) + r_coll)
+        return np.array(out)
+
+    coarse, fine = total((n_mu, n_phi)), total(finer)
+    ok = fine > 0
+    return float(np.max(np.abs(coarse[ok] / fine[ok] - 1.0))) if ok.any() else 0.0
+
+
 def max_anisotropy(stack: Stack) -> float:
     """Largest |g| over layers and channels (0 for layers given with σs′ only)."""
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
