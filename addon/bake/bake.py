@@ -109,7 +109,8 @@ class BakeResult:
 
 def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSettings | None = None,
                combine: str = "aware", profile_tolerance: float = DEFAULT_TOLERANCE) -> tuple[Profile, list[str]]:
-    """The RGB target profile on a fine radial grid, plus notes about model fallbacks."""
+    """The RGB target profile on a fine radial grid (:data:`FINE_RADII` default radii: one solve), plus notes about
+    model fallbacks."""
     notes = []
     settings = settings or ColourSettings()
     if kind == "stack":
@@ -117,23 +118,17 @@ def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSetti
         if note:
             notes.append(note)
 
-    def profile_at(r):
-        if kind == "skin":
-            return skin_profile(source, r, settings=settings, model=model, combine=combine,
-                                tolerance=profile_tolerance)[0]
-        prof = compute_profile(source, r, model=model, combine=combine, tolerance=profile_tolerance)
-        if source.wavelengths_nm is not None:
-            prof = to_rgb_profile(prof, rgb_weights(np.array(source.wavelengths_nm), settings.illuminant,
-                                                    settings.working_space))
-        elif source.n_channels != 3:
-            raise InputError(f"baking needs 3 channels (R, G, B) or wavelengths_nm, got {source.n_channels}",
-                             where="--stack")
-        return prof
-
-    coarse = profile_at(None)
-    r_end = float(coarse.r_mm[-1])
-    fine = np.concatenate([[0.0], np.geomspace(min(1e-4, r_end / 1e4), r_end, FINE_RADII - 1)])
-    return profile_at(fine), notes
+    if kind == "skin":
+        return skin_profile(source, settings=settings, model=model, combine=combine, tolerance=profile_tolerance,
+                            n_radii=FINE_RADII)[0], notes
+    if source.wavelengths_nm is None and source.n_channels != 3:
+        raise InputError(f"baking needs 3 channels (R, G, B) or wavelengths_nm, got {source.n_channels}",
+                         where="--stack")
+    prof = compute_profile(source, model=model, combine=combine, tolerance=profile_tolerance, n_radii=FINE_RADII)
+    if source.wavelengths_nm is not None:
+        prof = to_rgb_profile(prof, rgb_weights(np.array(source.wavelengths_nm), settings.illuminant,
+                                                settings.working_space))
+    return prof, notes
 
 
 def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DEFAULT_MAX_LOBES,

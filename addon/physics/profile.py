@@ -251,6 +251,7 @@ def compute_profile(
     model: str = "multipole",
     combine: str = "aware",
     tolerance: float = DEFAULT_TOLERANCE,
+    n_radii: int = 0,
 ) -> Profile:
     """R(r), T(r) (1/mm²) and totals of a stack, per unit flux entering the top.
 
@@ -277,6 +278,9 @@ def compute_profile(
     tolerance
         Target relative error of the totals; R(r) is within ~100× that where
         R(r) > 1e-6 R(0).
+    n_radii
+        Without ``r_mm``: how many default radii to start from (0: :data:`DEFAULT_RADII`; a bake's target uses
+        more, so that one solve serves its fit).
     """
     t0 = time.perf_counter()
     m = get_model(model)
@@ -288,7 +292,7 @@ def compute_profile(
     r_req = None if r_mm is None else _check_r(r_mm)
     grid_tolerance = tolerance
     for _ in range(GRID_REFINEMENTS + 1):
-        prof, mismatch = _solve(stack, r_req, m, combine, tolerance, grid_tolerance)
+        prof, mismatch = _solve(stack, r_req, m, combine, tolerance, grid_tolerance, n_radii)
         if mismatch <= RESOLVED * tolerance:
             break
         grid_tolerance /= 100.0  # a longer, finer k-grid: lowers the wrap-around floor and resolves far tails
@@ -305,7 +309,7 @@ def compute_profile(
 
 
 def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: float,
-           grid_tolerance: float) -> tuple[Profile, float]:
+           grid_tolerance: float, n_radii: int = 0) -> tuple[Profile, float]:
     """One solve of :func:`compute_profile` on the k-grid planned for ``grid_tolerance``; also returns the share of
     the energy that grid leaves unresolved (:func:`radial_extent`)."""
     t0 = time.perf_counter()
@@ -395,7 +399,7 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         r_start = min(r_start, r_begin)
         # More radii where 128 do not integrate to the total: a ringing profile (transport's ray effects in clear
         # layers) is under-sampled by a geometric series; each doubling is checked again, up to 8×.
-        for n in (DEFAULT_RADII * 2**i for i in range(4)):
+        for n in ((n_radii or DEFAULT_RADII) * 2**i for i in range(4)):
             r_req = default_radii(r_end, z_min, r_start, n)
             R, T = at(r_req)
             scale = R_total - R_coll + disk_energy(np.maximum(-R, 0.0), r_req)

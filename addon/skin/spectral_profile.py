@@ -111,10 +111,13 @@ def skin_profile(
     model: str = "multipole",
     combine: str = "aware",
     tolerance: float = DEFAULT_TOLERANCE,
+    n_radii: int = 0,
 ) -> tuple[Profile, Profile]:
-    """(RGB profile, spectral profile) of a skin. RGB is linear in ``settings.working_space``."""
+    """(RGB profile, spectral profile) of a skin. RGB is linear in ``settings.working_space``; ``n_radii`` as in
+    :func:`.compute_profile`."""
     settings = settings or ColourSettings()
     working_space_name(settings.working_space)
     lam = settings.wavelengths()
-    spectral = compute_profile(skin_stack(params, lam), r_mm, model=model, combine=combine, tolerance=tolerance)
+    spectral = compute_profile(skin_stack(params, lam), r_mm, model=model, combine=combine, tolerance=tolerance,
+                               n_radii=n_radii)
     return to_rgb_profile(spectral, weights_for(lam, settings)), spectral
