@@ -63,6 +63,9 @@ REGRESSIONS = [
       (1.9477556072718525e-06, 0.2020728628253221, 0.16586235994070753, 0.02940581969264018, 1.4253172833560952),
       (0.05591860422677743, 0.7866023299824999, 0.7316882452028074, 0.23849696597084313, 1.4253172833560952)),
      1.2845314791348268, 1.1598477066713782),
+    # transport: T of an optically thick slab (τ = 200) as the difference of (R + T) and (R − T) from its
+    # eigenmodes came out −5e-88 (the true ~8e-85); the mirror-image amplitudes are now formed without it
+    (((100.0, 100.0, 0.0, 1.0, 1.0), (1.0, 1.0, 0.0, 1.0, 1.0)), 1.0, 1.0),
     # transport: OverflowError in the δ-M beam ratio of a thick forward-scattering layer
     (((0.01, 100.0, 0.9, 30.0, 1.4),), 1.0, 1.0),
     # pbd: negative diffuse reflectance (κ correction larger than the diffusion reflectance)

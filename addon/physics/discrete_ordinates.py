@@ -46,14 +46,6 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     lam = np.sqrt(lam2.astype(complex))  # principal root: Re λ ≥ 0, the modes decaying into the slab
     y = lam[:, None, :] * (np.linalg.inv(plus) @ x)
     P, Q = 0.5 * (x + y), 0.5 * (x - y)  # downward and upward radiance of each mode at its own face
-    decay = None if math.isinf(thickness_mm) else np.exp(-lam * thickness_mm)
-    if math.isinf(thickness_mm):
-        g_sum = g_diff = _solve_right(P, Q)  # R (T = 0)
-    else:
-        PD, QD = P * decay[:, None, :], Q * decay[:, None, :]
-        g_sum = _solve_right(P + QD, Q + PD)  # R + T
-        g_diff = _solve_right(P - QD, Q - PD)  # R − T
-    R, T = 0.5 * (g_sum + g_diff), 0.5 * (g_sum - g_diff)
     # the beam: particular solution Z e^{−σt z} (off resonance), then the modes that cancel it at the faces
     s = sigma_t
     gap = np.min(np.abs(lam2 - s * s)) if lam2.size else 1.0
@@ -65,9 +57,26 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     z_x = np.linalg.solve(plus @ minus - s * s * np.eye(N)[None], rhs[..., None])[..., 0]
     z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum[None]) / s
     z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
-    beam = 0.0 if math.isinf(thickness_mm) else math.exp(-s * thickness_mm)
-    a, b = -z_down - z_up * beam, -z_down + z_up * beam
-    ga, gb = np.einsum("kij,kj->ki", g_sum, a), np.einsum("kij,kj->ki", g_diff, b)
-    u = z_up + 0.5 * (ga + gb)
-    d = z_down * beam + 0.5 * (ga - gb)
+    if math.isinf(thickness_mm):  # only the modes decaying from the top: L⁻ = R L⁺ at the face
+        R = _solve_right(P, Q)
+        u = z_up - np.einsum("kij,kj->ki", R, z_down)
+        return R.real, np.zeros_like(R.real), u.real, np.zeros_like(u.real)
+    # Amplitudes c⁺ (modes decaying from the top) and c⁻ (their mirror images, decaying from the bottom) for
+    # downward x_top at the top and upward x_bot at the bottom: [P, QD; QD, P] [c⁺; c⁻] = [x_top; x_bot]. With
+    # A± = (P ± QD)⁻¹ and B = A⁺ Q D A⁻ (= ½(A⁻ − A⁺), formed without that difference, which loses everything once
+    # the slab is optically thick): c⁺ = (A⁺ + B) x_top − B x_bot, c⁻ = −B x_top + (A⁺ + B) x_bot.
+    decay = np.exp(-lam * thickness_mm)
+    PD, QD = P * decay[:, None, :], Q * decay[:, None, :]
+    a_plus = np.linalg.inv(P + QD)
+    B = a_plus @ QD @ np.linalg.inv(P - QD)
+    keep = a_plus + B
+    R = Q @ keep - PD @ B
+    T = PD @ keep - Q @ B
+    beam = math.exp(-s * thickness_mm)
+    x_top, x_bot = -z_down, -z_up * beam
+    mv = lambda A, v: np.einsum("kij,kj->ki", A, v)  # noqa: E731
+    c_top = mv(keep, x_top) - mv(B, x_bot)
+    c_bot = mv(keep, x_bot) - mv(B, x_top)
+    u = z_up + mv(Q, c_top) + mv(PD, c_bot)
+    d = z_down * beam + mv(PD, c_top) + mv(Q, c_bot)
     return R.real, T.real, u.real, d.real
