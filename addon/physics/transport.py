@@ -33,6 +33,7 @@ between quadrature sets inside the stack); the outside media may differ.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -542,6 +543,24 @@ def max_anisotropy(stack: Stack) -> float:
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
 
 
+#: Most worker threads the per-channel solves use (numpy's LAPACK calls release the GIL: two threads ran a
+#: fitzpatrick_iii profile 1.8× faster on two idle cores). Threads block, they never spin, so on busy cores they
+#: take their share and no more (measured: README, Speed against error).
+MAX_WORKERS = 4
+
+
+def in_parallel(fn, items) -> list:
+    """[fn(x) for x in items], on up to :data:`MAX_WORKERS` threads (one per core), in order."""
+    items = list(items)
+    workers = min(MAX_WORKERS, os.cpu_count() or 1, len(items))
+    if workers <= 1:
+        return [fn(x) for x in items]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="multilayer-skin") as pool:
+        return list(pool.map(fn, items))
+
+
 @one_blas_thread
 def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -567,10 +586,13 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     C = stack.n_channels
     R, T, coll, r_coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C), np.zeros(C)
     low = k < kc[min(1, kc.size - 1)]
-    for c in range(C):
+
+    def solve(c: int):
         key = tuple(_layer_key(layer, c) for layer in stack.layers)
-        ms, tt, coll[c], r_coll[c] = _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu,
-                                                     n_phi)
+        return _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu, n_phi)
+
+    results = in_parallel(solve, range(C)) if kc.size > 1 else [solve(c) for c in range(C)]
+    for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
         if kc.size == 1:
             R[c], T[c] = ms[0], tt[0]
             continue
