@@ -26,6 +26,10 @@ def test_bench_quick_json_and_plot(tmp_path):
                 if r["method"] in ("pbd-ad", "multipole-ad") or (r["method"] == "transport" and "(default)" in r["setting"])}
     assert improved["pbd-ad"] < 0.5 * improved["multipole-ad"]
     assert improved["transport"] < improved["pbd-ad"]  # the default model's R(r) against the MC
+    skin = {r["setting"].split(",")[0]: r for r in rows if r["method"] == "skin profile + RGB"}
+    assert skin["multipole"]["ratio"] == 1.0 and skin["transport (default)"]["ratio"] > 0
+    assert [r for r in rows if r["method"] == "bake"][0]["beyond_profile_ms"] is not None
+    assert [r for r in rows if r["method"] == "bake lookups"][0]["time_ms"] > 0
     mc = {r["setting"]: r["error_vs_mc"] for r in rows if r["method"] == "Monte Carlo"}
     assert mc["10000 photons"] > 0 and plot.stat().st_size > 10_000
 

@@ -57,7 +57,8 @@ def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int
     cr, rr = [], []
     for x in xs:
         value = float(map_to_value(getattr(params, key), x, span, key))
-        c, r = _values(_bake_like(params.replace(**{key: value}), base, **bake_kw))
+        same = value == getattr(params, key)  # the preset itself (x = ½): its own bake, ratio 1
+        c, r = (c0, r0) if same else _values(_bake_like(params.replace(**{key: value}), base, **bake_kw))
         cr.append(np.divide(c, c0, out=np.ones_like(c), where=c0 > 0))
         rr.append(np.divide(r, r0, out=np.ones_like(r), where=r0 > 0))
     return Lookup(key, xs, np.array(cr), np.array(rr), span)

@@ -99,6 +99,65 @@ def _rel(a, b) -> float:
     return float(np.max(np.abs(np.asarray(a) / np.asarray(b) - 1.0)))
 
 
+def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
+    """What an artist waits for, on fitzpatrick_iii at the default spectral step (21 wavelengths) and 128 radii:
+    the spectral skin profile + RGB with the classic multipole and with the product default (``ratio``: its time
+    over the multipole's, same process), a bake (both engines, both random-walk methods searched) and its cost
+    beyond its profile, and the melanin × hemoglobin lookups. Cold: every call gets an epidermis 1 nm thicker
+    than the last, so no cache is hit."""
+    from ..bake.bake import bake
+    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
+    from ..physics.models import BEST_MODEL
+    from ..skin.spectral_profile import skin_profile
+
+    base = load_library().get("fitzpatrick_iii").skin
+    counter = iter(range(1, 10**6))
+
+    def fresh():
+        return base.replace(epidermis_mm=base.epidermis_mm + 1e-6 * next(counter))
+
+    def timed(fn) -> list[float]:
+        out = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - t0) * 1e3)
+        return out
+
+    rows = []
+    t_mp = timed(lambda: skin_profile(fresh(), model="multipole"))
+    t_tr = timed(lambda: skin_profile(fresh(), model=BEST_MODEL))
+    pairs = []
+    for _ in range(reps):  # bake and its own profile on the same skin, back to back
+        p = fresh()
+        t0 = time.perf_counter()
+        skin_profile(p, model=BEST_MODEL)
+        t1 = time.perf_counter()
+        bake(p.replace(epidermis_mm=p.epidermis_mm + 5e-7), "skin", engine="both")
+        pairs.append(((time.perf_counter() - t1) * 1e3, (t1 - t0) * 1e3))
+    mp, tr = float(np.median(t_mp)), float(np.median(t_tr))
+    rows.append({"method": "skin profile + RGB", "setting": "multipole, 21 wavelengths, 128 radii (cold)",
+                 "time_ms": mp, "error_vs_converged": None, "error_vs_mc": None, "ratio": 1.0})
+    rows.append({"method": "skin profile + RGB", "setting": f"{BEST_MODEL} (default), 21 wavelengths, 128 radii (cold)",
+                 "time_ms": tr, "error_vs_converged": None, "error_vs_mc": None, "ratio": tr / mp})
+    bake_ms = float(np.median([b for b, _ in pairs]))
+    extra = float(np.median([b - q for b, q in pairs]))
+    rows.append({"method": "bake", "setting": f"{BEST_MODEL}, both engines (cold)", "time_ms": bake_ms,
+                 "error_vs_converged": None, "error_vs_mc": None, "beyond_profile_ms": extra})
+    p = fresh()
+    res = bake(p, "skin", engine="both")
+    t0 = time.perf_counter()
+    for key in ("melanin", "hemoglobin"):
+        build_lookup(p, res, key, DEFAULT_POINTS, DEFAULT_SPAN)
+    lookups = (time.perf_counter() - t0) * 1e3
+    rows.append({"method": "bake lookups", "setting": f"melanin × hemoglobin, {DEFAULT_POINTS} points each, once",
+                 "time_ms": lookups, "error_vs_converged": None, "error_vs_mc": None})
+    for row in rows:
+        say(f"{row['method']:<24}{row['setting']:<28}{row['time_ms']:10.1f} ms")
+    say(f"transport / multipole {tr / mp:.1f}x; bake beyond its profile {extra:.0f} ms")
+    return rows
+
+
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> list[dict]:
     """All rows ``{method, setting, time_ms, error_vs_converged, error_vs_mc, …}``."""
     say = progress or (lambda s: None)
@@ -118,7 +177,7 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
     mc = simulate_stack(stack, photons_ref, r_mc, seed=2026)
     mc_ms = (time.perf_counter() - t0) * 1e3
     conv_mc = compute_profile(stack, r_mc, tolerance=1e-10)
-    rows: list[dict] = []
+    rows: list[dict] = interactive_rows(3 if quick else 5, say)
 
     def add(method: str, setting: str, ms: float, R: np.ndarray | None, R_total: np.ndarray, r_vals=None,
             converged=None, **extra):
