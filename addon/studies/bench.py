@@ -24,7 +24,7 @@ from ..physics.hankel import inverse_hankel, resample, value_at_origin
 from ..physics.layers import Stack, homogeneous_equivalent
 from ..physics.models import get_model
 from ..physics.montecarlo import simulate_stack
-from ..physics.multipole import slab_profile_images, slab_spectra_truncated
+from ..physics.multipole import slab_profile_images, slab_spectra_truncated, thin_layer_weights
 from ..physics.profile import compute_profile, plan_grid
 from ..physics.stacking import StackSpectra, combine_layers
 from ..skin.colour_pipeline import delta_e2000
@@ -55,10 +55,15 @@ def truncated_spectra(stack: Stack, k: np.ndarray, n_images: int):
         if layer.is_semi_infinite:
             rd, td, coll = slab_spectra(*args, a_t, a_b, k)
             ru, tu, _ = slab_spectra(*args, a_b, a_t, k)
-        else:
-            rd, td = slab_spectra_truncated(*args, a_t, a_b, k, n_images)
-            ru, tu = slab_spectra_truncated(*args, a_b, a_t, k, n_images)
-            coll = np.zeros(layer.channels)
+        else:  # the same thin-layer blend as the closed form (d_eff ≥ 1.25ℓ, weight w), per channel
+            d_eff, w = thin_layer_weights(float(layer.thickness_mm), layer.mean_free_path)
+            rd, td, ru, tu = (np.zeros((layer.channels, k.size)) for _ in range(4))
+            for c in range(layer.channels):
+                one = (layer.sigma_a[c:c + 1], layer.sigma_s_reduced[c:c + 1], float(d_eff[c]))
+                (rd[c], td[c]), (ru[c], tu[c]) = (
+                    (x[0] * w[c] for x in slab_spectra_truncated(*one, a, b, k, n_images)) for a, b in
+                    ((a_t, a_b), (a_b, a_t)))
+            coll = 1.0 - w
         parts.append(StackSpectra(rd, td, ru, tu, coll))
     return combine_layers(parts)
 
@@ -83,10 +88,14 @@ def grid_fft_profile(stack: Stack, r: np.ndarray, n: int, h: float) -> np.ndarra
         for i, layer in enumerate(stack.layers):
             a_t, a_b = stack.boundary_factors(i)
             sa, ss, d = layer.sigma_a[c], layer.sigma_s_reduced[c], layer.thickness_mm
+            w = 1.0
+            if not layer.is_semi_infinite:  # the closed form's thin-layer blend
+                d_eff, w_all = thin_layer_weights(float(d), layer.mean_free_path)
+                d, w = float(d_eff[c]), float(w_all[c])
             fl = rr.ravel()
             rd, td = slab_profile_images(sa, ss, d, a_t, a_b, fl, 10)
             ru, tu = slab_profile_images(sa, ss, d, a_b, a_t, fl, 10)
-            spec = [np.fft.fft2(np.where(inside, x.reshape(m, m), 0.0)) * h * h for x in (rd, td, ru, tu)]
+            spec = [np.fft.fft2(np.where(inside, w * x.reshape(m, m), 0.0)) * h * h for x in (rd, td, ru, tu)]
             parts.append(StackSpectra(*(s.ravel()[None, :] for s in spec), np.zeros(1)))
         comb = combine_layers(parts)
         prof = np.real(np.fft.ifft2(comb.R_down.reshape(m, m))) / (h * h)
