@@ -337,3 +337,16 @@ def test_angular_error_estimate_is_the_error_against_adding_doubling():
     estimate = tr.angular_error_estimate(stack, 1e-4)
     assert actual > 0.03 and estimate == pytest.approx(actual, abs=0.005)
     assert tr.angular_error_estimate(stack, 1e-10) is None  # the finest setting has no finer reference
+
+
+def test_worker_threads_change_nothing(monkeypatch):
+    """The per-wavelength solves on worker threads give exactly the serial result, in order."""
+    stack = skin_stack(load_library().get("fitzpatrick_v").skin, (450.0, 550.0, 650.0, 750.0))
+    k = np.concatenate([[0.0], np.geomspace(0.01, 100.0, 20)])
+    tr._channel_cached.cache_clear()
+    threaded = tr.transport_spectra(stack, k)
+    tr._channel_cached.cache_clear()
+    monkeypatch.setattr(tr, "MAX_WORKERS", 1)
+    serial = tr.transport_spectra(stack, k)
+    for a, b in zip(threaded, serial):
+        assert np.array_equal(a, b)

@@ -218,7 +218,8 @@ class BeamDiffusionAD(_AddingDoublingTotals, BeamDiffusion):
 
 class Transport(ProfileModel):
     name = "transport"
-    summary = "radiative transfer per spatial frequency (discrete ordinates, doubling), single scattering exact"
+    summary = ("radiative transfer per spatial frequency (discrete ordinates: eigenmodes per layer, adding), "
+               "single scattering exact")
     supports = Supports(one_index=True, anisotropy=True)
     fallback = "pbd"
     surface_sources = True

@@ -269,8 +269,8 @@ def compute_profile(
         ``"pbd"``: photon beam diffusion solved through all layers at once plus single scattering
         (:mod:`.beam_stack`); ``"pbd-ad"``: ``pbd`` with the exact adding-doubling total, the
         difference placed in the near field; ``"transport"`` (default of the product): the radiative
-        transfer equation solved per spatial frequency by discrete ordinates and doubling
-        (:mod:`.transport`; one index for all layers), single scattering exact; its quadrature
+        transfer equation solved per spatial frequency by discrete ordinates (eigenmodes per layer, then
+        adding; :mod:`.transport`; one index for all layers), single scattering exact; its quadrature
         follows ``tolerance`` (:func:`.transport.settings_for`).
     combine
         ``"aware"`` (default) or ``"symmetric"`` (Donner & Jensen 2005 as printed); multipole models
