@@ -350,3 +350,24 @@ def test_worker_threads_change_nothing(monkeypatch):
     serial = tr.transport_spectra(stack, k)
     for a, b in zip(threaded, serial):
         assert np.array_equal(a, b)
+
+
+def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
+    """Doubling the melanin changes the epidermis only: the dermis's operators are reused at the frequencies both
+    stacks share (a fixed frequency lattice), and the result is the cold solve's."""
+    params = load_library().get("fitzpatrick_iii").skin
+    lam = (450.0, 550.0, 650.0)
+    a, b = skin_stack(params, lam), skin_stack(params.replace(melanin=2 * params.melanin), lam)
+    k = np.concatenate([[0.0], np.geomspace(0.01, 300.0, 30)])
+    calls = []
+    real_slab = tr.slab
+    monkeypatch.setattr(tr, "slab", lambda kk, *args: calls.append(args[-1]) or real_slab(kk, *args))
+    tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+    tr.transport_spectra(a, k)
+    calls.clear()
+    warm = tr.transport_spectra(b, k)
+    assert sorted(set(calls)) == [b.layers[0].thickness_mm]  # the epidermis only
+    tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+    cold = tr.transport_spectra(b, k)
+    for x, y in zip(warm, cold):
+        assert np.allclose(x, y, rtol=1e-12, atol=0)

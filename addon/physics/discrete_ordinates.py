@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 #: Relative distance below which the beam's decay rate σt counts as one of the modes' (the particular solution is
-#: then resonant): the beam's rate is moved by this much, an O(10⁻⁷) change in what the beam scatters.
+#: then resonant): the beam's rate is moved by ten times this, an O(10⁻⁶) change in what the beam scatters.
 RESONANCE = 1e-7
 
 
@@ -47,14 +47,13 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     y = lam[:, None, :] * (np.linalg.inv(plus) @ x)
     P, Q = 0.5 * (x + y), 0.5 * (x - y)  # downward and upward radiance of each mode at its own face
     # the beam: particular solution Z e^{−σt z} (off resonance), then the modes that cancel it at the faces
-    s = sigma_t
-    gap = np.min(np.abs(lam2 - s * s)) if lam2.size else 1.0
-    if gap < RESONANCE * s * s:
-        s *= 1.0 + 10 * RESONANCE
+    # (per frequency, so that each frequency's result does not depend on which others are solved with it)
+    gap = np.min(np.abs(lam2 - sigma_t * sigma_t), axis=-1)
+    s = np.where(gap < RESONANCE * sigma_t * sigma_t, sigma_t * (1.0 + 10 * RESONANCE), sigma_t)[:, None]
     N = alpha.shape[-1]
     m_sum, m_diff = m_down + m_up, m_down - m_up
     rhs = np.einsum("kij,j->ki", plus, m_sum) + s * m_diff[None]
-    z_x = np.linalg.solve(plus @ minus - s * s * np.eye(N)[None], rhs[..., None])[..., 0]
+    z_x = np.linalg.solve(plus @ minus - (s * s)[..., None] * np.eye(N)[None], rhs[..., None])[..., 0]
     z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum[None]) / s
     z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
     if math.isinf(thickness_mm):  # only the modes decaying from the top: L⁻ = R L⁺ at the face
@@ -72,7 +71,7 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     keep = a_plus + B
     R = Q @ keep - PD @ B
     T = PD @ keep - Q @ B
-    beam = math.exp(-s * thickness_mm)
+    beam = np.exp(-s * thickness_mm)  # (K, 1)
     x_top, x_bot = -z_down, -z_up * beam
     mv = lambda A, v: np.einsum("kij,kj->ki", A, v)  # noqa: E731
     c_top = mv(keep, x_top) - mv(B, x_bot)

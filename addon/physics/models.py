@@ -262,9 +262,10 @@ class Transport(ProfileModel):
 
     def clear_caches(self):
         from .beam_diffusion import single_scattering_total
-        from .transport import _channel_cached, _phases, _totals_slab
+        from .transport import _channel_cached, _phases, _totals_slab, clear_layer_cache
 
         _channel_cached.cache_clear()
+        clear_layer_cache()
         _totals_slab.cache_clear()
         _phases.cache_clear()
         single_scattering_total.cache_clear()

@@ -15,8 +15,9 @@ reflection and transmission matrices come from the eigenmodes of its
 discrete-ordinates equations (:mod:`.discrete_ordinates`, the DISORT reduction,
 with the transverse phase e^{−ikx} in the extinction): exact for the
 discretised directions at any optical thickness, a half-space in one step.
-Layers are then added (van de Hulst 1980), bottom-up onto a half-space. Both faces reflect with the Fresnel factor of each
-direction (total internal reflection included); the beam bounces between them.
+Layers are then added (van de Hulst 1980), bottom-up onto a half-space.
+Both faces reflect with the Fresnel factor of each direction (total
+internal reflection included); the beam bounces between them.
 
 Anisotropy uses δ-M scaling (Wiscombe 1977): the phase function's Legendre
 series is kept to the order the product quadrature carries
@@ -34,6 +35,8 @@ from __future__ import annotations
 
 import math
 import os
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -196,9 +199,9 @@ def phase_matrices(q: Quadrature, chi: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def _reciprocal_scaling(P: np.ndarray, w: np.ndarray, tol: float = 1e-14, max_iter: int = 500) -> np.ndarray:
     """Positive d with Σ_i d_i P_ij d_j w_i = 1 for every j, for a symmetric P with positive column sums.
 
-    The symmetric Sinkhorn–Knopp iteration d ← √(d / (Pᵀ(w d))) (Knight 2008), which converges for the
-    nearly normalised matrices a quadrature gives in a few dozen steps; falls back to the column sums' square
-    root where it would not.
+    The symmetric Sinkhorn–Knopp iteration d ← d / √(d ⊙ Pᵀ(w d)) (Knight 2008), which converges for the
+    nearly normalised matrices a quadrature gives in a few dozen steps (the last iterate is returned if
+    ``max_iter`` steps do not reach ``tol``).
     """
     d = 1.0 / np.sqrt(np.maximum(P.T @ w, 1e-300))
     for _ in range(max_iter):
@@ -268,6 +271,44 @@ def slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, t
     T[:, np.arange(N), np.arange(N)] = np.exp(-a * thickness_mm)
     T = to_real(T, real_basis(q.n_mu, q.n_phi))
     return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
+
+
+#: Layers (one channel, one angular setting) whose operators :func:`layer_slab` keeps, per frequency: enough for
+#: the fixed layer of a 21-wavelength skin while the other one varies (~0.8 MB per layer at 90 frequencies).
+LAYER_CACHE_SIZE = 64
+_LAYER_CACHE: OrderedDict = OrderedDict()
+_LAYER_LOCK = threading.Lock()
+
+
+def layer_slab(k: np.ndarray, sigma_t: float, sigma_s: float, g: float, phases, q: Quadrature, thickness_mm: float,
+               mu_c) -> Slab:
+    """:func:`slab` with each frequency's operators remembered per layer, so a stack that changes one layer
+    (a lookup sample, a slider) re-solves only that layer at the frequencies both share."""
+    key = (sigma_t, sigma_s, g, thickness_mm, q.n_mu, q.n_phi, mu_c)
+    with _LAYER_LOCK:
+        nodes = _LAYER_CACHE.pop(key, None) or {}
+        _LAYER_CACHE[key] = nodes
+        while len(_LAYER_CACHE) > LAYER_CACHE_SIZE:
+            _LAYER_CACHE.popitem(last=False)
+        missing = [float(x) for x in dict.fromkeys(np.asarray(k, dtype=float).tolist()) if x not in nodes]
+    if missing:
+        new = slab(np.array(missing), sigma_t, sigma_s, phases, q, thickness_mm)
+        semi = math.isinf(thickness_mm)
+        with _LAYER_LOCK:
+            for i, x in enumerate(missing):
+                nodes[x] = (new.R[i], None if semi else new.T[i], new.u[i], None if semi else new.d[i])
+    rows = [nodes[float(x)] for x in np.asarray(k, dtype=float)]
+    R, u = np.stack([r[0] for r in rows]), np.stack([r[2] for r in rows])
+    if math.isinf(thickness_mm):
+        return Slab(R, np.zeros_like(R), u, np.zeros_like(u), 0.0)
+    return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]),
+                math.exp(-sigma_t * thickness_mm))
+
+
+def clear_layer_cache() -> None:
+    """Forget :func:`layer_slab`'s operators (the bench's cold timings)."""
+    with _LAYER_LOCK:
+        _LAYER_CACHE.clear()
 
 
 @dataclass
@@ -388,7 +429,7 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
         if k.size == 1:  # totals: a skin table varies one layer at a time, so the other's operators are reused
             parts.append(_totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c))
         else:
-            parts.append(Interior.of(slab(k, st_m, ss_m, phases, q, layer.thickness_mm)))
+            parts.append(Interior.of(layer_slab(k, st_m, ss_m, g, phases, q, float(layer.thickness_mm), mu_c)))
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
             a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
@@ -450,15 +491,20 @@ def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tupl
 
 
 def coarse_frequencies(stack: Stack, k_max: float, per_decade: int) -> np.ndarray:
-    """0 plus a log grid from 0.02/L (L the longest diffusion length or thickness) to ``k_max`` (1/mm)."""
+    """0 plus a log grid from 0.02/L (L the longest diffusion length or thickness) to ``k_max`` (1/mm), on the
+    lattice 10^(j/per_decade)."""
     longest = 0.0
     for layer in stack.layers:
         s_tr = np.sqrt(3.0 * layer.sigma_a * (layer.sigma_a + layer.sigma_s_reduced))
         L = float(np.max(np.where(s_tr > 0, 1.0 / np.maximum(s_tr, 1e-300), 1e4 * layer.mean_free_path)))
         longest = max(longest, L if layer.is_semi_infinite else max(min(L, 1e4), layer.thickness_mm))
     k_lo = 0.02 / longest
-    n = max(4, int(math.ceil(math.log10(k_max / k_lo) * per_decade)) + 1)
-    return np.concatenate([[0.0], np.geomspace(k_lo, k_max, n)])
+    # nodes on the fixed lattice 10^(j/per_decade), from the one at or below k_lo to the one at or above k_max:
+    # stacks that differ in one layer share the other layer's frequencies, so its operators are reused
+    # (:func:`layer_slab`; a lookup varies the melanin or the blood only)
+    j_lo = math.floor(math.log10(k_lo) * per_decade + 1e-9)
+    j_hi = max(math.ceil(math.log10(k_max) * per_decade - 1e-9), j_lo + 3)
+    return np.concatenate([[0.0], 10.0 ** (np.arange(j_lo, j_hi + 1) / per_decade)])
 
 
 #: Largest δ-M forward-peak fraction f = g^{order+1} a setting may leave in the beam: g = 0.9 at

@@ -111,9 +111,10 @@ def _rel(a, b) -> float:
 def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     """What an artist waits for, on fitzpatrick_iii at the default spectral step (21 wavelengths) and 128 radii:
     the spectral skin profile + RGB with the classic multipole and with the product default (``ratio``: its time
-    over the multipole's, same process), a bake (both engines, both random-walk methods searched) and its cost
-    beyond its profile, and the melanin × hemoglobin lookups. Cold: every call gets an epidermis 1 nm thicker
-    than the last, so no cache is hit."""
+    over the multipole's, same process), the same after a 1 % melanin change (a slider: only the epidermis is
+    re-solved), a bake (both engines, both random-walk methods searched) and its cost beyond its profile, and
+    the melanin × hemoglobin lookups. Cold: caches cleared and every call an epidermis 1 nm thicker than the
+    last."""
     from ..bake.bake import bake
     from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
     from ..physics.models import BEST_MODEL
@@ -123,6 +124,8 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     counter = iter(range(1, 10**6))
 
     def fresh():
+        for name in ("multipole", BEST_MODEL):
+            get_model(name).clear_caches()
         return base.replace(epidermis_mm=base.epidermis_mm + 1e-6 * next(counter))
 
     def timed(fn) -> list[float]:
@@ -137,18 +140,30 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     t_mp = timed(lambda: skin_profile(fresh(), model="multipole"))
     t_tr = timed(lambda: skin_profile(fresh(), model=BEST_MODEL))
     pairs = []
-    for _ in range(reps):  # bake and its own profile on the same skin, back to back
+    for _ in range(reps):  # bake and its own profile on the same skin, each cold
         p = fresh()
         t0 = time.perf_counter()
         skin_profile(p, model=BEST_MODEL)
-        t1 = time.perf_counter()
-        bake(p.replace(epidermis_mm=p.epidermis_mm + 5e-7), "skin", engine="both")
-        pairs.append(((time.perf_counter() - t1) * 1e3, (t1 - t0) * 1e3))
+        profile_ms = (time.perf_counter() - t0) * 1e3
+        get_model(BEST_MODEL).clear_caches()
+        t0 = time.perf_counter()
+        bake(p, "skin", engine="both")
+        pairs.append(((time.perf_counter() - t0) * 1e3, profile_ms))
+    slider = []
+    for _ in range(reps):  # a melanin slider: the epidermis changes, the dermis's operators are reused
+        p = fresh()
+        skin_profile(p, model=BEST_MODEL)
+        t0 = time.perf_counter()
+        skin_profile(p.replace(melanin=p.melanin * 1.01), model=BEST_MODEL)
+        slider.append((time.perf_counter() - t0) * 1e3)
     mp, tr = float(np.median(t_mp)), float(np.median(t_tr))
     rows.append({"method": "skin profile + RGB", "setting": "multipole, 21 wavelengths, 128 radii (cold)",
                  "time_ms": mp, "error_vs_converged": None, "error_vs_mc": None, "ratio": 1.0})
     rows.append({"method": "skin profile + RGB", "setting": f"{BEST_MODEL} (default), 21 wavelengths, 128 radii (cold)",
                  "time_ms": tr, "error_vs_converged": None, "error_vs_mc": None, "ratio": tr / mp})
+    rows.append({"method": "skin profile + RGB", "setting": f"{BEST_MODEL}, melanin +1 % after a profile (dermis reused)",
+                 "time_ms": float(np.median(slider)), "error_vs_converged": None, "error_vs_mc": None,
+                 "ratio": float(np.median(slider)) / mp})
     bake_ms = float(np.median([b for b, _ in pairs]))
     extra = float(np.median([b - q for b, q in pairs]))
     rows.append({"method": "bake", "setting": f"{BEST_MODEL}, both engines (cold)", "time_ms": bake_ms,
