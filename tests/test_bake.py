@@ -272,3 +272,22 @@ def test_measurement_world_emits_nothing(tmp_path):
     sc.render.filepath = str(tmp_path / "black.exr")
     bpy.ops.render.render(write_still=True)
     assert float(np.max(H.read_exr_mean(str(tmp_path / "black.exr")))) < 1e-6
+
+
+def test_cdf_slopes_match_finite_differences():
+    """The fit's analytic Jacobian rests on ∂C/∂A and ∂C/∂ln(a/r) of the measured response's interpolant and on
+    ∂T/∂A: a central difference (away from the grid's nodes, where the interpolant is smooth) must agree."""
+    resp = calibration()["RANDOM_WALK"]
+    rng = np.random.default_rng(3)
+    A = rng.uniform(resp.albedo[1], resp.albedo[-2], 40)
+    x = rng.uniform(np.log(resp.a_over_r[1]), np.log(resp.a_over_r[-2]), (40, 5))
+    val, d_a, d_x = resp.cdf_with_slopes(A, np.exp(x))
+    h = 1e-7
+    num_a = (resp.cdf_many(A + h, np.exp(x)) - resp.cdf_many(A - h, np.exp(x))) / (2 * h)
+    num_x = (resp.cdf_many(A, np.exp(x + h)) - resp.cdf_many(A, np.exp(x - h))) / (2 * h)
+    assert np.allclose(val, resp.cdf_many(A, np.exp(x)))
+    assert np.allclose(d_a, num_a, rtol=1e-5, atol=1e-6) and np.allclose(d_x, num_x, rtol=1e-5, atol=1e-6)
+    num_t = (resp.total_at(A + h) - resp.total_at(A - h)) / (2 * h)
+    assert np.allclose(resp.total_slope(A), num_t, rtol=1e-5, atol=1e-6)
+    # and cdf_at (the scalar form the rest of the code uses) is the same interpolant
+    assert np.allclose(resp.cdf_at(float(A[0]), np.exp(x[0])), val[0])
