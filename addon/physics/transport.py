@@ -49,12 +49,12 @@ from .discrete_ordinates import slab_operators
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
-#: (tolerance floor, N_μ polar nodes per hemisphere, N_φ azimuth nodes on [0, π], spatial
-#: frequencies per decade at which the transport is solved, a cubic spline in ln k between): the first row whose floor is ≤ the requested
-#: tolerance. Measured against 14 × 14 on fitzpatrick_i/iii/v/vi (README "Speed against error"):
-#: 4 × 6 is within 2 % in R(r) and 1 % in totals, 6 × 8 within 0.8 %, 8 × 10 within 0.5 % (~0.1, 0.35,
-#: 1.2 s per channel at 8 frequencies per decade). 8 per decade is enough for every preset but the
-#: darkest at 450 nm, whose far tail (R ~ 1e-4 of its peak) rings at 8 and is within 3 % of 32 at 16.
+#: (tolerance floor, N_μ polar nodes per hemisphere, N_φ azimuth nodes on [0, π], spatial frequencies per decade
+#: at which the transport is solved, a cubic spline in ln k between): the first row whose floor is ≤ the requested
+#: tolerance. Against 8 × 10 on fitzpatrick_i/iii/vi at 21 wavelengths (README "Physics", transport): 4 × 6 is
+#: 0.5–0.8 % off in totals and 2–4 % in R(r) from 2ℓ of the dermis out (~45 ms per wavelength on one core), 6 × 8
+#: within 0.5 % and 1 % (~3.5× the time), 8 × 10 ~20×. 8 frequencies per decade left the darkest preset's far
+#: tail (R ~ 1e-4 of its peak) ringing; 12 were 3–25 % off there.
 SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
 
 
