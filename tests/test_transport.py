@@ -146,6 +146,20 @@ def test_radial_profile_against_monte_carlo(name, lam, g):
     assert abs(prof.R_total[0] / mc.R_total[0] - 1) < 0.015 + 3 * mc.R_total_se[0] / mc.R_total[0]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name,lam,g", [("fitzpatrick_ii", 650.0, 0.0), ("fitzpatrick_v", 550.0, 0.8)])
+def test_near_field_against_monte_carlo(name, lam, g):
+    """Issue #13's near field, against the project's MC with fine annuli (±5 % of r): within 10 % at 0.1 mm and 5 %
+    from 0.2 mm (+ 3 s.e.). Measured at 10⁶ photons on fitzpatrick_ii/v, 450–650 nm, g 0.8 and 0: at most +7.4 %
+    at 0.1 mm (this first case) and +2.9 % from 0.2 mm; the multipole +26…+147 % at 0.1 mm."""
+    stack, _, _ = _mc_case(name, lam, g, 64)
+    r = np.array([0.1, 0.2, 0.5])
+    mc = simulate_stack(stack, 400_000, r, seed=21)
+    err = np.abs(compute_profile(stack, r, model="transport").R[0] / mc.R[0] - 1)
+    tol = np.array([0.10, 0.05, 0.05]) + 3 * mc.R_se[0] / mc.R[0]
+    assert np.all(err < tol), (err, tol)
+
+
 def test_default_and_totals_consistent():
     assert BEST_MODEL == "transport"
     stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (450.0, 550.0, 650.0))
