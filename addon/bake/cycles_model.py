@@ -145,10 +145,15 @@ class Response:
     def cdf_many(self, A: np.ndarray, a_over_r: np.ndarray) -> np.ndarray:
         """C(a/r; A) (M, P) for albedos A (M,) and a/r (M, P): bilinear in A and ln a/r, from 0 one unit of
         ln a/r below the grid (8 units) to the total one unit above it, 0 below and the total beyond."""
-        return self.cdf_with_slopes(A, a_over_r)[0]
+        return self._interpolate(A, a_over_r, slopes=False)[0]
 
     def cdf_with_slopes(self, A: np.ndarray, a_over_r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(C, ∂C/∂A, ∂C/∂ln(a/r)), each (M, P), of :meth:`cdf_many`'s interpolant (one-sided at its nodes)."""
+        return self._interpolate(A, a_over_r, slopes=True)
+
+    def _interpolate(self, A: np.ndarray, a_over_r: np.ndarray, slopes: bool) -> tuple:
+        """The bilinear interpolant of :meth:`cdf_many`, with its slopes only where asked (the fit's scans and
+        final mixture need none)."""
         nA = self.albedo.size
         A = np.clip(np.asarray(A, dtype=float), self.albedo[0], self.albedo[-1])
         i = np.clip(np.searchsorted(self.albedo, A) - 1, 0, nA - 2)
@@ -161,13 +166,16 @@ class Response:
         u = (x - gx[j]) / dx
         below, above = x < gx[0], x > gx[-1]
 
-        def row(ii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def row(ii: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
             y0, y1 = gy[ii[:, None], j], gy[ii[:, None], j + 1]
             value = np.where(below, 0.0, np.where(above, self.total[ii][:, None], y0 + u * (y1 - y0)))
-            return value, np.where(below | above, 0.0, (y1 - y0) / dx)
+            return value, (np.where(below | above, 0.0, (y1 - y0) / dx) if slopes else None)
 
         (v0, s0), (v1, s1) = row(i), row(i + 1)
-        return (1 - t) * v0 + t * v1, (v1 - v0) / dA, (1 - t) * s0 + t * s1
+        value = (1 - t) * v0 + t * v1
+        if not slopes:
+            return (value,)
+        return value, (v1 - v0) / dA, (1 - t) * s0 + t * s1
 
     def total_slope(self, A) -> np.ndarray:
         """∂T/∂A of :meth:`total_at` (piecewise linear; the right segment at a node)."""

@@ -7,8 +7,8 @@ target edge is E_t(x) = ∫ R_t(|p − q|) dq over the lit half-plane; the lobe 
 each Radius then minimises the largest |E − E_t| / T_t over points on both sides of the edge, from where the target
 has 0.5 % of its light left in the shadow in to ``x_in``. The table resolves the edge to a pixel (0.025 Radius in
 5.0's): nearer than 1.5 pixels (:attr:`EeveeResponse.resolved`) it holds the pixel's average, not the kernel, so a
-second pass moves ``x_in`` out to that distance at the first pass's Radius. The error reported is that maximum (0.05 = 5 % of the channel's light
-misplaced at worst) and the relative error of the total.
+second pass moves ``x_in`` out to that distance at the first pass's Radius. The error reported is that maximum
+(0.05 = 5 % of the channel's light misplaced at worst) and the relative error of the total.
 """
 
 from __future__ import annotations

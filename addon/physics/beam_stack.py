@@ -17,6 +17,8 @@ Measured against the Monte Carlo over every skin preset (README "Model error").
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .beam_diffusion import layered_spectra_beam, single_scattering, single_scattering_total
@@ -131,8 +133,6 @@ def guarded_totals(R_total: np.ndarray, T_total: np.ndarray, model: str) -> tupl
     same in its ``warnings``)."""
     f = energy_guard(R_total, T_total)
     if np.any(f < 1.0):
-        import warnings
-
         warnings.warn(EnergyGuardWarning(
             f"the {model} R + T exceeded 1 in {int(np.sum(f < 1.0))} channel(s): R scaled down to 1 - T (by up to "
             f"{100 * (1 - float(f.min())):.3g} %)"), stacklevel=3)

@@ -482,6 +482,12 @@ def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]
     return (*layer.scattering(c), float(layer.thickness_mm), float(layer.eta))
 
 
+def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int):
+    """(R̂_ms, T̂, T_collimated, R_collimated) of channel c on frequencies ``k``, memoised by the layers' values."""
+    key = tuple(_layer_key(layer, c) for layer in stack.layers)
+    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi)
+
+
 @lru_cache(maxsize=2048)
 def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int):
     stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
@@ -571,8 +577,7 @@ def angular_error_estimate(stack: Stack, tolerance: float) -> float | None:
     def total(setting: tuple[int, int]) -> np.ndarray:
         out = []
         for c in range(stack.n_channels):
-            key = tuple(_layer_key(layer, c) for layer in stack.layers)
-            ms, _, _, r_coll = _channel_cached(key, stack.outside_eta, stack.below_eta, (0.0,), *setting)
+            ms, _, _, r_coll = _channel(stack, c, (0.0,), *setting)
             sa, ss, g, eta, d, _ = _top_single_scattering(stack, c, tolerance)
             order = legendre_order(*setting)
             st = sa + (1.0 - delta_m(g, order)[0]) * ss
@@ -634,8 +639,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     low = k < kc[min(1, kc.size - 1)]
 
     def solve(c: int):
-        key = tuple(_layer_key(layer, c) for layer in stack.layers)
-        return _channel_cached(key, stack.outside_eta, stack.below_eta, tuple(kc), n_mu, n_phi)
+        return _channel(stack, c, tuple(kc), n_mu, n_phi)
 
     results = in_parallel(solve, range(C)) if kc.size > 1 else [solve(c) for c in range(C)]
     for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
