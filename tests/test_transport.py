@@ -89,7 +89,7 @@ def test_beam_reflected_by_the_bottom_face():
     """A thin slab in air: the beam that the bottom face reflects comes back out of the top (MC: R 0.035, not 0.019)."""
     st = _one(0.8, 0.8, 0.5, 1.4)
     mc = simulate_stack(st, 100_000, [0.0, 1.0], seed=4)
-    assert _totals(st)[0] == pytest.approx(mc.R_total[0], rel=0.08)  # 4 × 6 directions: 5 % low (see above)
+    assert _totals(st)[0] == pytest.approx(mc.R_total[0], rel=0.04)  # converged totals: 1.8 % (1.5 s.e.) low; 4 × 6 alone: 5 %
 
 
 def test_quadrature_converges():
@@ -341,16 +341,20 @@ def test_the_profile_says_where_its_near_field_is_resolved():
     assert finest.grid["near_field_resolved_from_mm"] == 0.0
 
 
-def test_angular_error_estimate_is_the_error_against_adding_doubling():
-    """Issue #13 defect 4: the default tolerance picks 4 × 6 directions, which are 5 % off adding-doubling on a slab
-    of one mean free path at g = 0.8 (the floor of the setting bounds nothing). The estimate the profile CLI reports
-    (against the finest directions, at k = 0) must be that error, measured independently with iadpython."""
-    stack = _one(0.99, 0.8, 1.0, 1.4)
-    r_ad = float(stack_totals(stack)[0][0])
+@pytest.mark.parametrize("albedo,g,d", [(0.99, 0.8, 1.0), (0.99, 0.9, 2.0), (0.9, 0.8, 1.0)])
+def test_totals_at_the_default_setting_are_converged(albedo, g, d):
+    """Issue #13 defect 4: the default tolerance picks 4 × 6 directions, which were 5 % off adding-doubling on a
+    slab of one mean free path at g = 0.8. The totals now come from the azimuth-averaged solve (24 directions per
+    hemisphere): within 0.2 % of iadpython at 64 quadrature points (measured ≤ 0.12 %; iadpython's own 16-point
+    default is 0.4 % off its 64 at g = 0.9), and the error estimate the profile CLI reports is as small."""
+    stack = _one(albedo, g, d, 1.4)
+    r_ad = float(stack_totals(stack, 64)[0][0])
     actual = abs(_totals(stack)[0] / r_ad - 1)
     estimate = tr.angular_error_estimate(stack, 1e-4)
-    assert actual > 0.03 and estimate == pytest.approx(actual, abs=0.005)
-    assert tr.angular_error_estimate(stack, 1e-10) is None  # the finest setting has no finer reference
+    assert actual < 0.002 and 0 < estimate < 0.002
+    coarse = tr._k0(stack, 0, 4, 6)  # what 4 × 6 directions alone give
+    own = coarse[0] + tr._single_scattering_total(stack, 0, tr.legendre_order(4, 6)) + coarse[3]
+    assert abs(own / r_ad - 1) > 5 * actual  # the point: the setting's own total is far worse
 
 
 def test_worker_threads_change_nothing(monkeypatch):
@@ -385,3 +389,20 @@ def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
     cold = tr.transport_spectra(b, k)
     for x, y in zip(warm, cold):
         assert np.allclose(x, y, rtol=1e-12, atol=0)
+
+
+def test_sparse_frequencies_outside_the_spectra_structure_change_little(monkeypatch):
+    """Solving every lattice frequency (the second method) and only every 4th outside [0.1/L, 2σt]: R(r) within
+    0.5 % from 0.01 mm out wherever R is above 1e-5 of R(0.05 mm), and the totals identical."""
+    stack = skin_stack(load_library().get("fitzpatrick_vi").skin, (420.0, 440.0, 560.0, 700.0))
+    r = np.concatenate([[0.0], np.geomspace(0.005, 20.0, 120)])
+    sparse = compute_profile(stack, r, model="transport")
+    counts = [len(tr.coarse_frequencies(stack, c, 3000.0, 16, sparse)) for c in range(4) for sparse in (True, False)]
+    assert all(s < 0.75 * d for s, d in zip(counts[::2], counts[1::2]))  # the point: far fewer solves
+    tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+    monkeypatch.setattr(tr, "SPARSE_EVERY", 1)
+    dense = compute_profile(stack, r, model="transport")
+    ref = dense.R[:, np.searchsorted(r, 0.05)][:, None]
+    keep = (r[None, :] >= 0.01) & (dense.R > 1e-5 * ref)
+    assert np.max(np.abs(sparse.R[keep] / dense.R[keep] - 1)) < 0.005
+    assert np.array_equal(sparse.R_total, dense.R_total)

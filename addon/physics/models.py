@@ -245,10 +245,9 @@ class Transport(ProfileModel):
         return {"near_field_resolved_from_mm": near_field_resolved_from(stack, tolerance)}
 
     def notes(self, stack, tolerance):
-        from .transport import setting_warning
+        from .transport import setting_warning, totals_note
 
-        note = setting_warning(stack, tolerance)
-        return [note] if note else []
+        return [note for note in (setting_warning(stack, tolerance), totals_note(stack, tolerance)) if note]
 
     def single_scattering(self, stack, r_mm, tolerance):
         from .transport import single_scattering_profile as ss_profile

@@ -58,6 +58,18 @@ from .layers import Layer, Stack
 SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
 
 
+#: N_μ of the azimuth-averaged solve (:func:`converged_totals`) that gives the totals at each angular setting
+#: (N_μ, N_φ): at k = 0 a normal beam's light is azimuthally symmetric, so N_μ directions carry what N_μ × N_φ
+#: do, and the Legendre order is 2N_μ − 1 (the forward peak g^(2N_μ) is negligible). Measured against
+#: adding-doubling and Chandrasekhar's H-function (tests): ~1e-4 at 24, and R = 1 for a conservative half-space.
+TOTALS_MU = {(4, 6): 24, (6, 8): 32, (8, 10): 48}
+
+#: Range of the factor by which a profile's multiply scattered spectrum may be scaled to the converged totals; a
+#: setting further off (an optically thin layer whose total is nearly all single scattering) keeps its own
+#: totals, and the profile says so (:func:`totals_note`).
+SCALE_RANGE = (0.8, 1.25)
+
+
 @dataclass(frozen=True)
 class Quadrature:
     """Directions of one hemisphere: |μ|, sinθ cosφ, weight (Σ w = 2π sr)."""
@@ -78,7 +90,8 @@ def _splits(mu_c) -> tuple[float, ...]:
 
 @lru_cache(maxsize=32)
 def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> Quadrature:
-    """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ).
+    """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ); ``n_phi`` 0: the azimuthal average only
+    (N_μ directions, exact for the azimuthally symmetric light of a normal beam at k = 0).
 
     With critical cosines 0 < μ_c < 1 (total internal reflection at the top face, and at the bottom face where
     its index differs; a float or a tuple) the μ nodes are split into Gauss rules between them, so that every
@@ -101,6 +114,8 @@ def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> 
     else:
         x, wx = np.polynomial.legendre.leggauss(n_mu)
         mu, wmu = 0.5 * (x + 1.0), 0.5 * wx
+    if n_phi == 0:  # the azimuthal average (m = 0): one node per μ standing for the whole circle (k = 0 only)
+        return Quadrature(mu, np.zeros_like(mu), 2.0 * np.pi * wmu, np.full_like(mu, 0.5 * np.pi), n_mu, 0)
     phi = (np.arange(n_phi) + 0.5) * np.pi / n_phi
     wphi = np.full(n_phi, 2.0 * np.pi / n_phi)
     M, P = np.meshgrid(mu, phi, indexing="ij")
@@ -118,6 +133,8 @@ def real_basis(n_mu: int, n_phi: int) -> np.ndarray:
     for each mirror pair of azimuth nodes b, b′ = n_φ − 1 − b, Vᴴ A V is real:
     the eigenproblems and the adding run in real arithmetic (measured 1.7–3× faster than complex).
     """
+    if n_phi == 0:  # the azimuthal average is real already
+        return np.eye(n_mu, dtype=complex)
     N = n_mu * n_phi
     V = np.zeros((N, N), dtype=complex)
     col = 0
@@ -159,8 +176,10 @@ def legendre_order(n_mu: int, n_phi: int) -> int:
 
     2N_μ − 1 is what Gauss integrates in μ; the azimuth rule aliases orders
     above 2N_φ − 5 (measured: 8 × 8 at order 15 is 4 % off, at order 11 or with
-    N_φ = 12 within 0.5 %).
+    N_φ = 12 within 0.5 %). The azimuthal average (N_φ = 0) has no azimuth rule: 2N_μ − 1.
     """
+    if n_phi == 0:
+        return 2 * n_mu - 1
     return max(1, min(2 * n_mu - 1, 2 * n_phi - 5))
 
 
@@ -182,6 +201,21 @@ def phase_matrices(q: Quadrature, chi: np.ndarray) -> tuple[np.ndarray, np.ndarr
     (:func:`_reciprocal_scaling`): energy is conserved and the scaled matrices stay symmetric, where dividing each
     column by its own sum broke the symmetry.
     """
+    if q.n_phi == 0:  # azimuthal average: Σ (2l+1)/(4π) χ_l P_l(μ) P_l(±μ′) (the addition theorem's m = 0 term)
+        lv = np.polynomial.legendre.legvander(q.mu, chi.size - 1)  # (N, L) P_l(μ_i)
+        coef = (2 * np.arange(chi.size) + 1) * chi / (4.0 * np.pi)
+        same, opp = (lv * coef) @ lv.T, (lv * coef * (-1.0) ** np.arange(chi.size)) @ lv.T
+    else:
+        same, opp = _azimuth_pairs(q, chi)
+    d = _reciprocal_scaling(same + opp, q.w)
+    same, opp = d[:, None] * same * d[None, :], d[:, None] * opp * d[None, :]
+    b_same, b_opp = _legendre_phase(q.mu, chi), _legendre_phase(-q.mu, chi)
+    b_norm = float((b_same + b_opp) @ q.w)
+    return same, opp, b_same / b_norm, b_opp / b_norm
+
+
+def _azimuth_pairs(q: Quadrature, chi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(same, opposite hemisphere) phase matrices on a product quadrature, each node standing for ±φ (1/sr)."""
     s = np.sqrt(1.0 - q.mu**2)
     mm = np.outer(q.mu, q.mu)
     ss = np.outer(s, s)
@@ -189,11 +223,7 @@ def phase_matrices(q: Quadrature, chi: np.ndarray) -> tuple[np.ndarray, np.ndarr
     cp = np.cos(q.phi[:, None] + q.phi[None, :])
     same = 0.5 * (_legendre_phase(mm + ss * cm, chi) + _legendre_phase(mm + ss * cp, chi))
     opp = 0.5 * (_legendre_phase(-mm + ss * cm, chi) + _legendre_phase(-mm + ss * cp, chi))
-    d = _reciprocal_scaling(same + opp, q.w)
-    same, opp = d[:, None] * same * d[None, :], d[:, None] * opp * d[None, :]
-    b_same, b_opp = _legendre_phase(q.mu, chi), _legendre_phase(-q.mu, chi)
-    b_norm = float((b_same + b_opp) @ q.w)
-    return same, opp, b_same / b_norm, b_opp / b_norm
+    return same, opp
 
 
 def _reciprocal_scaling(P: np.ndarray, w: np.ndarray, tol: float = 1e-14, max_iter: int = 500) -> np.ndarray:
@@ -496,21 +526,36 @@ def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tupl
     return ms, T, coll, r_coll
 
 
-def coarse_frequencies(stack: Stack, k_max: float, per_decade: int) -> np.ndarray:
-    """0 plus a log grid from 0.02/L (L the longest diffusion length or thickness) to ``k_max`` (1/mm), on the
-    lattice 10^(j/per_decade)."""
-    longest = 0.0
+#: Where the spectra carry their structure, per channel: from DENSE_FROM / L (L the longest diffusion length or
+#: thickness) to DENSE_TO · σt (the largest extinction of the layers), solved at every lattice frequency; outside,
+#: where the spectra are flat (k L ≪ 1) or a smooth decay (k ≫ σt), at every SPARSE_EVERY-th. Measured against the
+#: full lattice on fitzpatrick_i/iii/vi at 21 wavelengths: R(r) within 0.4 % (0.13 % in RGB) at every default
+#: radius, with 40 % fewer frequencies; sparse from σt (not 2σt) out was 1.3 %, one frequency per decade there 12 %.
+DENSE_FROM, DENSE_TO, SPARSE_EVERY = 0.1, 2.0, 4
+
+
+def coarse_frequencies(stack: Stack, c: int, k_max: float, per_decade: int, sparse: bool = True) -> np.ndarray:
+    """0 plus channel c's frequencies (1/mm) from 0.02/L (L the longest diffusion length or thickness) to ``k_max``,
+    on the lattice 10^(j/per_decade): every node from :data:`DENSE_FROM`/L to :data:`DENSE_TO`·σt and every
+    :data:`SPARSE_EVERY`-th outside (all of them when ``sparse`` is false)."""
+    longest, sigma_t = 0.0, 0.0
     for layer in stack.layers:
-        s_tr = np.sqrt(3.0 * layer.sigma_a * (layer.sigma_a + layer.sigma_s_reduced))
-        L = float(np.max(np.where(s_tr > 0, 1.0 / np.maximum(s_tr, 1e-300), 1e4 * layer.mean_free_path)))
+        sa, ss, g = layer.scattering(c)
+        s_tr = math.sqrt(3.0 * sa * (sa + ss * (1.0 - g)))
+        L = 1.0 / s_tr if s_tr > 0 else 1e4 / max(sa + ss, 1e-300)
         longest = max(longest, L if layer.is_semi_infinite else max(min(L, 1e4), layer.thickness_mm))
-    k_lo = 0.02 / longest
-    # nodes on the fixed lattice 10^(j/per_decade), from the one at or below k_lo to the one at or above k_max:
+        sigma_t = max(sigma_t, sa + ss)
+    # nodes on the fixed lattice 10^(j/per_decade), from the one at or below 0.02/L to the one at or above k_max:
     # stacks that differ in one layer share the other layer's frequencies, so its operators are reused
     # (:func:`layer_slab`; a lookup varies the melanin or the blood only)
-    j_lo = math.floor(math.log10(k_lo) * per_decade + 1e-9)
+    j_lo = math.floor(math.log10(0.02 / longest) * per_decade + 1e-9)
     j_hi = max(math.ceil(math.log10(k_max) * per_decade - 1e-9), j_lo + 3)
-    return np.concatenate([[0.0], 10.0 ** (np.arange(j_lo, j_hi + 1) / per_decade)])
+    j = np.arange(j_lo, j_hi + 1)
+    if sparse:
+        dense_lo = math.floor(math.log10(DENSE_FROM / longest) * per_decade)
+        dense_hi = math.ceil(math.log10(DENSE_TO * max(sigma_t, 1e-300)) * per_decade)
+        j = j[((j >= dense_lo) & (j <= dense_hi)) | (j % SPARSE_EVERY == 0) | (j == j_lo) | (j == j_hi)]
+    return np.concatenate([[0.0], 10.0 ** (j / per_decade)])
 
 
 #: Largest δ-M forward-peak fraction f = g^{order+1} a setting may leave in the beam: g = 0.9 at
@@ -561,32 +606,79 @@ def near_field_resolved_from(stack: Stack, tolerance: float) -> float:
     return float(NEAR_FIELD_RESOLVED.get((n_mu, n_phi), 0.0) * ell)
 
 
-@one_blas_thread
-def angular_error_estimate(stack: Stack, tolerance: float) -> float | None:
-    """Relative difference (largest over channels) of the total reflectance at this tolerance's angular setting
-    and at the finest row of :data:`SETTINGS`: an a-posteriori estimate of the totals' angular error, which the
-    setting's floor does not bound (4 × 6 was 0.5–0.8 % off the finest on skin and up to 5 % on a slab of one mean
-    free path at g 0.8–0.9; the next finer row is no reference: 6 × 8 is itself 0.3–0.5 % off on skin). Cheap: one
-    frequency (k = 0) per channel. None at the finest setting."""
+def _single_scattering_total(stack: Stack, c: int, order: int) -> float:
+    """The top layer's exact once-scattered total of channel c, attenuated with the δ-M σt* of that Legendre order."""
+    top = stack.layers[0]
+    sa, sigma_s, g = top.scattering(c)
+    st = sa + (1.0 - delta_m(g, order)[0]) * sigma_s
+    return single_scattering_total(sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), st)
+
+
+def converged_totals(stack: Stack, c: int, n_mu: int) -> tuple[float, float]:
+    """(R_total, T_total) of channel c from the azimuth-averaged discrete-ordinates solve with ``n_mu`` directions
+    per hemisphere at k = 0 (:data:`TOTALS_MU`): single scattering exact, both collimated parts included."""
+    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, 0)
+    return (float(ms[0]) + _single_scattering_total(stack, c, legendre_order(n_mu, 0)) + r_coll,
+            float(tt[0]) + coll)
+
+
+def _totals_scales(stack: Stack, c: int, ms0: float, tt0: float, coll: float, r_coll: float, tolerance: float
+                   ) -> tuple[float, float] | None:
+    """(ρ_R, ρ_T): the factors that make this setting's multiply scattered spectra (k = 0 values ``ms0``, ``tt0``)
+    integrate to :func:`converged_totals`; None where either lies outside :data:`SCALE_RANGE`."""
     n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
-    rows = [row[1:3] for row in SETTINGS]
-    if (n_mu, n_phi) not in rows or rows.index((n_mu, n_phi)) == len(rows) - 1:
+    R, T = converged_totals(stack, c, TOTALS_MU[(n_mu, n_phi)])
+    want_r = R - _single_scattering_total(stack, c, legendre_order(n_mu, n_phi)) - r_coll
+    want_t = T - coll
+    scales = []
+    for want, have in ((want_r, ms0), (want_t, tt0)):
+        if abs(want - have) <= 1e-12:
+            scales.append(1.0)
+        elif have > 0 and SCALE_RANGE[0] <= want / have <= SCALE_RANGE[1]:
+            scales.append(want / have)
+        else:
+            return None
+    return scales[0], scales[1]
+
+
+def totals_note(stack: Stack, tolerance: float) -> str | None:
+    """What the profile should say where a channel keeps its own setting's totals (:func:`_totals_scales`)."""
+    n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
+    off = [c for c in range(stack.n_channels)
+           if _totals_scales(stack, c, *_k0(stack, c, n_mu, n_phi), tolerance) is None]
+    if not off:
         return None
-    finer = rows[-1]
+    return (f"transport: {len(off)} channel(s) keep the totals of their {n_mu} × {n_phi} directions (the converged "
+            f"azimuth-averaged total is more than {SCALE_RANGE[1] - 1:.0%} away from what the multiply scattered "
+            "spectrum carries, as in an optically thin layer): those totals can be off by the setting's angular "
+            "error (a few %)")
 
-    def total(setting: tuple[int, int]) -> np.ndarray:
-        out = []
-        for c in range(stack.n_channels):
-            ms, _, _, r_coll = _channel(stack, c, (0.0,), *setting)
-            sa, ss, g, eta, d, _ = _top_single_scattering(stack, c, tolerance)
-            order = legendre_order(*setting)
-            st = sa + (1.0 - delta_m(g, order)[0]) * ss
-            out.append(float(ms[0]) + single_scattering_total(sa, ss, g, eta, d, st) + r_coll)
-        return np.array(out)
 
-    coarse, fine = total((n_mu, n_phi)), total(finer)
-    ok = fine > 0
-    return float(np.max(np.abs(coarse[ok] / fine[ok] - 1.0))) if ok.any() else 0.0
+def _k0(stack: Stack, c: int, n_mu: int, n_phi: int) -> tuple[float, float, float, float]:
+    """(R̂_ms(0), T̂(0), T_collimated, R_collimated) of channel c at that setting."""
+    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, n_phi)
+    return float(ms[0]), float(tt[0]), coll, r_coll
+
+
+@one_blas_thread
+def angular_error_estimate(stack: Stack, tolerance: float) -> float:
+    """Relative error estimate (largest over channels) of the total reflectance: the difference between the
+    azimuth-averaged solve that gives the totals (:data:`TOTALS_MU` directions) and one with twice the directions.
+    Where a channel keeps its own setting's totals (:func:`totals_note`), the difference between that setting's and
+    the converged total. Cheap: one frequency (k = 0) per channel."""
+    n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
+    n_tot = TOTALS_MU[(n_mu, n_phi)]
+    worst = 0.0
+    for c in range(stack.n_channels):
+        ms0, tt0, coll, r_coll = _k0(stack, c, n_mu, n_phi)
+        fine = converged_totals(stack, c, 2 * n_tot)[0]
+        if _totals_scales(stack, c, ms0, tt0, coll, r_coll, tolerance) is None:
+            have = ms0 + _single_scattering_total(stack, c, legendre_order(n_mu, n_phi)) + r_coll
+        else:
+            have = converged_totals(stack, c, n_tot)[0]
+        if fine > 0:
+            worst = max(worst, abs(have / fine - 1.0))
+    return float(worst)
 
 
 def max_anisotropy(stack: Stack) -> float:
@@ -617,9 +709,10 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(R̂_ms, T̂) on ``k`` (C, K), T_collimated and R_collimated (C,); k[0] must be 0.
 
-    The transport is solved on :func:`coarse_frequencies` and interpolated
+    The transport is solved on each channel's :func:`coarse_frequencies` and interpolated
     (cubic spline in ln k; ∝ k² below the first frequency, where the spectra
-    are flat). R̂_ms leaves out the top layer's single scattering (added exactly
+    are flat), then scaled to the totals of :func:`converged_totals` (the angular setting decides the shape; its
+    0.5–0.8 % error in the totals on skin was most of its 2–3.5 % error in R(r) far from the entry point). R̂_ms leaves out the top layer's single scattering (added exactly
     in r by the caller). Per-channel results are cached, so a second call for
     the same stack (a finer radial grid) costs nothing.
     """
@@ -630,22 +723,25 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
                          where="--model transport")
     n_mu, n_phi, per_decade = settings_for(tolerance, max_anisotropy(stack))
     k = np.asarray(k, dtype=float)
-    if k.size == 1:  # totals only
-        kc = np.array([0.0])
-    else:
-        kc = coarse_frequencies(stack, float(k[-1]), per_decade)
     C = stack.n_channels
+    sparse = (n_mu, n_phi) != SETTINGS[-1][1:3]  # the finest row is the converged reference: every frequency
+    kcs = [np.array([0.0]) if k.size == 1 else coarse_frequencies(stack, c, float(k[-1]), per_decade, sparse)
+           for c in range(C)]
     R, T, coll, r_coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C), np.zeros(C)
-    low = k < kc[min(1, kc.size - 1)]
 
     def solve(c: int):
-        return _channel(stack, c, tuple(kc), n_mu, n_phi)
+        return _channel(stack, c, tuple(kcs[c]), n_mu, n_phi)
 
-    results = in_parallel(solve, range(C)) if kc.size > 1 else [solve(c) for c in range(C)]
+    results = in_parallel(solve, range(C)) if k.size > 1 else [solve(c) for c in range(C)]
     for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
+        scales = _totals_scales(stack, c, float(ms[0]), float(tt[0]), coll[c], r_coll[c], tolerance)
+        if scales is not None:  # the totals of the converged azimuth-averaged solve; this setting gives the shape
+            ms, tt = ms * scales[0], tt * scales[1]
+        kc = kcs[c]
         if kc.size == 1:
             R[c], T[c] = ms[0], tt[0]
             continue
+        low = k < kc[1]
         for out, f in ((R, ms), (T, tt)):
             spline = CubicSpline(np.log(kc[1:]), f[1:])
             out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
@@ -678,5 +774,5 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
 
 def single_scattering_totals(stack: Stack, tolerance: float = 1e-4) -> np.ndarray:
     """∫ of :func:`single_scattering_profile` per channel (C,)."""
-    return np.array([single_scattering_total(*_top_single_scattering(stack, c, tolerance))
-                     for c in range(stack.n_channels)])
+    order = legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2])
+    return np.array([_single_scattering_total(stack, c, order) for c in range(stack.n_channels)])
