@@ -141,3 +141,46 @@ def test_reference_volumes_behind_a_dielectric_match_the_monte_carlo():
         got.append(H.read_exr_mean(sc.render.filepath))
     got = np.mean(got, axis=0)
     assert got == pytest.approx(want, rel=0.03), (got, want)
+
+
+@pytest.mark.parametrize("sigma_a,sigma_s", [((0.05, 0.2, 0.9), (20.0, 25.0, 30.0)), ((0.0, 1.0, 5.0), (3.0, 0.0, 2.0)),
+                                             ((2.0, 2.0, 2.0), (0.0, 0.0, 0.0))])
+def test_principled_volume_inputs_give_the_coefficients(sigma_a, sigma_s):
+    """Cycles' Principled Volume (svm_node_principled_volume) scatters Color·Density and absorbs
+    max(1 − Color, 0)·max(1 − √AbsorptionColor, 0)·Density: the inputs chosen for the reference's media give back σa
+    and σs exactly, all within the sockets' [0, 1]."""
+    from multilayer_skin.addon.blender.render_scene import principled_volume_inputs
+
+    density, color, absorption = principled_volume_inputs(sigma_a, sigma_s)
+    color, absorption = np.array(color), np.array(absorption)
+    assert np.all((0 <= color) & (color <= 1)) and np.all((0 <= absorption) & (absorption <= 1))
+    scatter = color * density
+    absorb = np.maximum(1 - color, 0) * np.maximum(1 - np.sqrt(absorption), 0) * density
+    assert scatter == pytest.approx(sigma_s, abs=1e-12) and absorb == pytest.approx(sigma_a, abs=1e-12)
+
+
+def test_reference_media_fit_cycles_closure_budget():
+    """Cycles sizes a shader's closures statically (ShaderGraph::get_num_closures: 32 per volume closure node, 2 per
+    glass, 8 per Principled BSDF, 1 otherwise) and warned "Maximum number of closures exceeded: 65 > 64" for the
+    reference's media (Volume Absorption + Volume Scatter + a transparent surface). Every material the reference
+    builds now fits in 64."""
+    bpy = pytest.importorskip("bpy")
+    from multilayer_skin.addon.blender import cycles_harness as H
+    from multilayer_skin.addon.blender import render_scene as S
+
+    H.reset_scene(4, 1)
+    slab = H._box("slab", 400.0, 100.0, H.AXIS_OFFSET)
+    layer = {"sigma_a": [0.05, 0.2, 0.9], "sigma_s": [20.0, 25.0, 30.0]}
+    S.layered_reference(layer, layer, 0.1, 0.8, [slab], 1.0, eta=1.4, roughness=0.4)
+    cost = {"PRINCIPLED_VOLUME": 32, "VOLUME_SCATTER": 32, "VOLUME_ABSORPTION": 32, "BSDF_GLASS": 2,
+            "BSDF_PRINCIPLED": 8, "SUBSURFACE_SCATTERING": 3}
+    counted = 0
+    for mat in bpy.data.materials:
+        if mat.node_tree is None:
+            continue
+        closures = [n for n in mat.node_tree.nodes if n.outputs and n.outputs[0].type == "SHADER"
+                    and n.type not in ("ADD_SHADER", "MIX_SHADER")]
+        total = sum(cost.get(n.type, 1) for n in closures)
+        assert total <= 64, (mat.name, [n.type for n in closures])
+        counted += bool(closures)
+    assert counted >= 2  # the media and the surface

@@ -253,27 +253,44 @@ def baked_material(name: str, bake_json: dict, roughness: float, mm_per_unit: fl
     return mat
 
 
+def principled_volume_inputs(sigma_a, sigma_s) -> tuple[float, tuple[float, ...], tuple[float, ...]]:
+    """(Density, Color, Absorption Color) of a Principled Volume with RGB coefficients σa, σs (any one unit).
+
+    Cycles (``svm_node_principled_volume``) scatters Color × Density and absorbs
+    max(1 − Color, 0) · max(1 − √(Absorption Color), 0) × Density; with Density the largest σt every channel's
+    Color = σs / Density and √(Absorption Color) = 1 − σa / (Density − σs) lie in [0, 1].
+    """
+    sa, ss = np.asarray(sigma_a, float), np.asarray(sigma_s, float)
+    density = float((sa + ss).max())
+    if density <= 0:
+        return 0.0, (1.0, 1.0, 1.0), (1.0, 1.0, 1.0)
+    color = ss / density
+    rest = density - ss  # what Color leaves to absorb, ≥ σa
+    root = np.where(rest > 0, 1.0 - sa / np.where(rest > 0, rest, 1.0), 1.0)
+    return density, tuple(float(x) for x in color), tuple(float(x) for x in np.clip(root, 0.0, 1.0) ** 2)
+
+
 def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: float | None = None):
-    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) behind a transparent (index-matched) surface."""
+    """Homogeneous volume with RGB coefficients (1/mm → 1/unit) behind a transparent (index-matched) surface.
+
+    One Principled Volume, not Volume Absorption + Volume Scatter: Cycles reserves 32 closures for every volume
+    closure node when it sizes a shader (``ShaderGraph::get_num_closures``), so two of them and the surface made
+    65 > 64 and the warning "Maximum number of closures exceeded" (a static count, clamped to 64 — no closure was
+    ever dropped, since a volume point holds two — but a warning that hid any real one).
+    """
     from .cycles_harness import empty_material
 
     mat, out = empty_material(name)
     nt = mat.node_tree
-    sa = np.asarray(sigma_a_mm, float) * (mm_per_unit or MM_PER_UNIT)
-    ss = np.asarray(sigma_s_mm, float) * (mm_per_unit or MM_PER_UNIT)
-    absn = nt.nodes.new("ShaderNodeVolumeAbsorption")
-    da = float(sa.max()) if sa.max() > 0 else 1.0
-    absn.inputs["Density"].default_value = da
-    absn.inputs["Color"].default_value = (*[float(1 - x / da) for x in sa], 1.0)
-    sca = nt.nodes.new("ShaderNodeVolumeScatter")
-    ds = float(ss.max())
-    sca.inputs["Density"].default_value = ds
-    sca.inputs["Color"].default_value = (*[float(x / ds) for x in ss], 1.0)
-    sca.inputs["Anisotropy"].default_value = g
-    add = nt.nodes.new("ShaderNodeAddShader")
-    nt.links.new(absn.outputs[0], add.inputs[0])
-    nt.links.new(sca.outputs[0], add.inputs[1])
-    nt.links.new(add.outputs[0], out.inputs["Volume"])
+    scale = mm_per_unit or MM_PER_UNIT
+    density, color, absorption = principled_volume_inputs(np.asarray(sigma_a_mm, float) * scale,
+                                                          np.asarray(sigma_s_mm, float) * scale)
+    vol = nt.nodes.new("ShaderNodeVolumePrincipled")
+    vol.inputs["Density"].default_value = density
+    vol.inputs["Color"].default_value = (*color, 1.0)
+    vol.inputs["Absorption Color"].default_value = (*absorption, 1.0)
+    vol.inputs["Anisotropy"].default_value = g
+    nt.links.new(vol.outputs[0], out.inputs["Volume"])
     surf = nt.nodes.new("ShaderNodeBsdfTransparent")
     nt.links.new(surf.outputs[0], out.inputs["Surface"])
     return mat
