@@ -277,7 +277,7 @@ def test_transmission_profiles_account_for_what_they_clamp():
         got = disk_energy(prof.T, prof.r_mm)
         want = prof.T_total - prof.T_collimated + prof.T_clamped
         assert np.all(np.abs(got - want) <= 0.02 * prof.T_total + 1e-6), (got, want)
-        if np.any(prof.T_clamped > 1e-3 * prof.T_total):
+        if np.any(prof.T_clamped > 1e-3 * prof.T_total + 1e-9):  # an opaque stack (T ~ 1e-27) is no case
             clamped += 1
             assert any("T_clamped" in w for w in prof.warnings)
         done += 1
