@@ -137,7 +137,9 @@ def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DE
     """The lobe search of a bake on an RGB target: (method, fit, worst CDF error, comparison radii (3, P) mm),
     against the response table ``cal`` (default: the one measured in Blender 5.0).
 
-    Each method gets 1 … ``max_lobes`` lobes until the fit is within ``tolerance`` or another lobe no longer pays.
+    Each method gets 1 … ``max_lobes`` lobes until the fit is within ``tolerance`` or another lobe no longer pays,
+    all methods at n lobes before any at n + 1; once any fit is within ``tolerance`` no method gets more lobes
+    (a lobe costs render time).
     ``footprint_mm`` (mm of skin per pixel): the fit compares CDFs from half a pixel outward only, since what lies
     inside is averaged by the pixel (its energy still counts, through C at the first radius). ``scale`` multiplies
     the target into the table's units (:func:`surface_shares`); the fit errors are relative and do not change.
@@ -147,18 +149,22 @@ def search_lobes(target: Profile, method: str | None = None, max_lobes: int = DE
     radii = comparison_radii(target.r_mm, cdf, totals, 0.5 * footprint_mm if footprint_mm else 0.0)
     tc = np.array([np.interp(radii[c], target.r_mm, cdf[c]) for c in range(3)])
     cal = cal or calibration()
-    best = None
-    for m in ([method] if method else list(METHODS)):
-        resp = cal[m]
-        previous = None
-        for n in range(max(1, min(min_lobes, max_lobes)), max_lobes + 1):
-            fit = fit_lobes(resp, totals, radii, tc, n)
+    methods = [method] if method else list(METHODS)
+    first = max(1, min(min_lobes, max_lobes))
+    best, previous = None, dict.fromkeys(methods)
+    for n in range(first, max_lobes + 1):  # every method at n lobes before any gets n + 1
+        if n > first and best[2] <= tolerance:
+            break  # a fit with fewer lobes is already within tolerance: more would only cost render time
+        for m in list(methods):
+            fit = fit_lobes(cal[m], totals, radii, tc, n)
             score = float(fit.max_cdf_error.max())
             if best is None or score < best[2] - 1e-4:
                 best = (m, fit, score)
-            if score <= tolerance or (previous is not None and score > 0.9 * previous):
-                break  # within tolerance, or another lobe no longer pays (the walk's near-field cusp is shared)
-            previous = score
+            if score <= tolerance or (previous[m] is not None and score > 0.9 * previous[m]):
+                methods.remove(m)  # within tolerance, or another lobe no longer pays (the near-field cusp is shared)
+            previous[m] = score
+        if not methods:
+            break
     return (*best, radii)
 
 

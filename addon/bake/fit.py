@@ -165,7 +165,7 @@ def _multi(resp, totals, radii, tcdf, n, A1, r1) -> list[Lobe]:
     lb = np.concatenate([np.full(n - 1, -6.0), np.full(n * C, a_lo), np.full(n * C, np.log(1e-4))])
     ub = np.concatenate([np.full(n - 1, 6.0), np.full(n * C, a_hi), np.full(n * C, np.log(1e4))])
     res = optimize.least_squares(residuals, np.clip(x0, lb + 1e-9, ub - 1e-9), jac=jacobian, bounds=(lb, ub),
-                                 max_nfev=400, x_scale="jac")
+                                 max_nfev=400, x_scale="jac", ftol=1e-5, xtol=1e-5, gtol=1e-5)
     w, A, r = unpack(res.x)
     order = np.argsort(-w)
     return [Lobe(float(w[j]), A[j], r[j]) for j in order]

@@ -730,13 +730,18 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     R, T, coll, r_coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C), np.zeros(C)
 
     def solve(c: int):
-        return _channel(stack, c, tuple(kcs[c]), n_mu, n_phi)
-
-    results = in_parallel(solve, range(C)) if k.size > 1 else [solve(c) for c in range(C)]
-    for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
-        scales = _totals_scales(stack, c, float(ms[0]), float(tt[0]), coll[c], r_coll[c], tolerance)
+        # k = 0 on its own: the totals' checks (:func:`totals_note`, :func:`angular_error_estimate`) then find it
+        ms, tt, coll_c, r_coll_c = _channel(stack, c, (0.0,), n_mu, n_phi)
+        if kcs[c].size > 1:
+            rest = _channel(stack, c, tuple(kcs[c][1:]), n_mu, n_phi)
+            ms, tt = np.concatenate([ms, rest[0]]), np.concatenate([tt, rest[1]])
+        scales = _totals_scales(stack, c, float(ms[0]), float(tt[0]), coll_c, r_coll_c, tolerance)
         if scales is not None:  # the totals of the converged azimuth-averaged solve; this setting gives the shape
             ms, tt = ms * scales[0], tt * scales[1]
+        return ms, tt, coll_c, r_coll_c
+
+    results = in_parallel(solve, range(C))
+    for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
         kc = kcs[c]
         if kc.size == 1:
             R[c], T[c] = ms[0], tt[0]
