@@ -27,7 +27,7 @@ def _totals(stack, tolerance=1e-4):
     return prof.R_total[0], prof.T_total[0]
 
 
-@pytest.mark.parametrize("tol,rel", [(1e-4, 0.012), (1e-6, 0.004)])  # default quadrature, a finer one
+@pytest.mark.parametrize("tol,rel", [(1e-4, 5e-4), (1e-6, 5e-4)])  # converged totals at every setting
 def test_van_de_hulst_slab(tol, rel):
     """n = 1, albedo 0.9, τ = 2, g = 0.75: R 0.09739, T 0.66096 (van de Hulst 1980, physics.md)."""
     R, T = _totals(_one(0.9, 0.75, 2.0, 1.0), tol)
@@ -35,7 +35,7 @@ def test_van_de_hulst_slab(tol, rel):
     assert T == pytest.approx(0.66096, rel=rel)
 
 
-@pytest.mark.parametrize("tol,rel", [(1e-4, 0.012), (1e-6, 0.004)])
+@pytest.mark.parametrize("tol,rel", [(1e-4, 1e-3), (1e-6, 1e-3)])
 def test_giovanelli_half_space(tol, rel):
     """n = 1.5, albedo 0.9, g = 0: 0.2600 including the 0.04 specular part (per unit incident flux)."""
     R, _ = _totals(_one(0.9, 0.0, math.inf, 1.5), tol)
@@ -45,32 +45,32 @@ def test_giovanelli_half_space(tol, rel):
 @pytest.mark.parametrize("albedo,expected", [(0.5, 0.0538), (0.9, 0.2579), (0.99, 0.6210)])
 def test_half_space_table(albedo, expected):
     """physics.md §1.5, n = 1.4, g = 0 half-space totals."""
-    assert _totals(_one(albedo, 0.0, math.inf, 1.4))[0] == pytest.approx(expected, rel=0.012)
+    assert _totals(_one(albedo, 0.0, math.inf, 1.4))[0] == pytest.approx(expected, rel=2e-3)  # table's 3–4 digits
 
 
 @pytest.mark.parametrize("epi,derm,exact", [((0.1, 4.5, 0.25), (0.015, 2.4), 0.6133), ((0.45, 6.0, 0.25), (0.05, 3.0), 0.3783),
                                              ((3.0, 6.0, 0.25), (0.05, 3.0), 0.1054), ((0.45, 6.0, 1.0), (0.05, 3.0), 0.3160)])
 def test_two_layer_exact_totals(epi, derm, exact):
-    """physics.md §3.2 (adding-doubling / MC, epidermis over a half-space dermis, g = 0): within 1 %."""
+    """physics.md §3.2 (adding-doubling / MC, epidermis over a half-space dermis, g = 0): within 0.2 % (the table's
+    four digits; measured ≤ 0.09 %)."""
     st = Stack((Layer.create([epi[0]], [epi[1]], epi[2], 1.4), Layer.create([derm[0]], [derm[1]], math.inf, 1.4)))
-    assert _totals(st)[0] == pytest.approx(exact, rel=0.01)
+    assert _totals(st)[0] == pytest.approx(exact, rel=2e-3)
 
 
-@pytest.mark.parametrize("albedo,g,d,eta,rel", [(0.99, 0.8, math.inf, 1.4, 0.015), (0.8, 0.8, 0.5, 1.4, 0.04),
-                                               (0.95, 0.9, 3.0, 1.33, 0.025), (0.6, 0.0, 1.0, 1.0, 0.015),
-                                               (0.999, 0.5, 10.0, 1.4, 0.015)])
-def test_totals_against_adding_doubling(albedo, g, d, eta, rel):
-    """Second method: iadpython's adding-doubling totals (its own quadrature; air on both sides).
+@pytest.mark.parametrize("albedo,g,d,eta", [(0.99, 0.8, math.inf, 1.4), (0.8, 0.8, 0.5, 1.4), (0.95, 0.9, 3.0, 1.33),
+                                           (0.6, 0.0, 1.0, 1.0), (0.999, 0.5, 10.0, 1.4)])
+def test_totals_against_adding_doubling(albedo, g, d, eta):
+    """Second method: iadpython's adding-doubling totals (32 quadrature points; air on both sides).
 
-    Within 1.5 %, except R of a thin (τ = 0.5), forward-scattering slab: 3.5 % low with the
-    default 4 × 6 directions (0.1 % with 6 × 8), and g = 0.9 (it picks 6 × 8 for its forward peak,
-    :data:`transport.MAX_PEAK`): 1.8 % high.
+    Within 0.1 % (measured ≤ 0.03 %): the totals come from the azimuth-averaged solve. The default 4 × 6
+    directions alone had been 3.5 % low on R of the thin (τ = 0.5) forward-scattering slab and 1.8 % high at
+    g = 0.9.
     """
     st = _one(albedo, g, d, eta)
-    R_ad, T_ad = stack_totals(st)
+    R_ad, T_ad = stack_totals(st, 32)
     R, T = _totals(st)
-    assert R == pytest.approx(R_ad[0], rel=rel)
-    assert T == pytest.approx(T_ad[0], rel=0.015, abs=1e-6)
+    assert R == pytest.approx(R_ad[0], rel=1e-3)
+    assert T == pytest.approx(T_ad[0], rel=1e-3, abs=1e-6)
 
 
 @pytest.mark.parametrize("albedo,g,d,eta,above,below", [(0.8, 0.8, 0.5, 1.4, 1.0, 1.4), (0.8, 0.0, 0.5, 1.4, 1.0, 1.4),
