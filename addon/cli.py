@@ -138,8 +138,9 @@ def _add_profile(sub) -> None:
     p.add_argument("--combine", default="aware", help="aware (default) | symmetric")
     p.add_argument("--tolerance", type=float, default=1e-4,
                    help="relative error target of the k-grid and the radial extent (1e-4); with transport it also "
-                        "picks the directions (4x6 from 1e-5, 6x8 from 1e-7, else 8x10), whose own error on the "
-                        "totals the JSON's grid.angular_error_estimate gives")
+                        "picks the directions of the profile's shape (4x6 from 1e-5, 6x8 from 1e-7, else 8x10) and "
+                        "of the azimuth-averaged solve that gives the totals (24, 32, 48), whose error estimate "
+                        "the JSON's grid.angular_error_estimate gives")
     p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_profile)

@@ -14,7 +14,7 @@ from multilayer_skin.addon.physics.models import BEST_MODEL, usable_model
 from multilayer_skin.addon.physics.profile import compute_profile, total_reflectance
 from multilayer_skin.addon.skin.parameters import skin_stack
 from multilayer_skin.addon.skin.presets import load_library
-from scipy import integrate, special
+from scipy import special
 from test_profile import HARD  # the same hard cases the multipole is held to
 
 
@@ -89,7 +89,8 @@ def test_beam_reflected_by_the_bottom_face():
     """A thin slab in air: the beam that the bottom face reflects comes back out of the top (MC: R 0.035, not 0.019)."""
     st = _one(0.8, 0.8, 0.5, 1.4)
     mc = simulate_stack(st, 100_000, [0.0, 1.0], seed=4)
-    assert _totals(st)[0] == pytest.approx(mc.R_total[0], rel=0.04)  # converged totals: 1.8 % (1.5 s.e.) low; 4 × 6 alone: 5 %
+    # converged totals: 1.8 % (1.5 s.e.) low; 4 × 6 directions alone were 5 % low
+    assert _totals(st)[0] == pytest.approx(mc.R_total[0], rel=0.04)
 
 
 def test_quadrature_converges():

@@ -19,6 +19,13 @@ Layers are then added (van de Hulst 1980), bottom-up onto a half-space.
 Both faces reflect with the Fresnel factor of each direction (total
 internal reflection included); the beam bounces between them.
 
+The totals come from the same equations at k = 0 with the azimuthal average
+only (a normal beam's light there is azimuthally symmetric): N_μ = 24
+directions per hemisphere at Legendre order 47 for the cost of one small
+frequency (:func:`converged_totals`); the multiply scattered spectra of the
+product quadrature are scaled to them, so the angular setting decides the
+shape of R(r) and not its energy.
+
 Anisotropy uses δ-M scaling (Wiscombe 1977): the phase function's Legendre
 series is kept to the order the product quadrature carries
 (:func:`legendre_order`), and the forward peak g^{order+1} stays in the beam. The once-scattered
@@ -529,8 +536,9 @@ def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tupl
 #: Where the spectra carry their structure, per channel: from DENSE_FROM / L (L the longest diffusion length or
 #: thickness) to DENSE_TO · σt (the largest extinction of the layers), solved at every lattice frequency; outside,
 #: where the spectra are flat (k L ≪ 1) or a smooth decay (k ≫ σt), at every SPARSE_EVERY-th. Measured against the
-#: full lattice on fitzpatrick_i/iii/vi at 21 wavelengths: R(r) within 0.4 % (0.13 % in RGB) at every default
-#: radius, with 40 % fewer frequencies; sparse from σt (not 2σt) out was 1.3 %, one frequency per decade there 12 %.
+#: full lattice on fitzpatrick_i/iii/vi at 21 wavelengths: R(r) within 0.44 % (0.17 % in RGB) from 0.01 mm out,
+#: with 40 % fewer frequencies; every 8th node outside was 1.1 % off, every 16th (one per decade) 12 %, and sparse
+#: from 0.5/L (not 0.1/L) up 3.6 % in the far tail of blue wavelengths.
 DENSE_FROM, DENSE_TO, SPARSE_EVERY = 0.1, 2.0, 4
 
 
@@ -648,10 +656,10 @@ def totals_note(stack: Stack, tolerance: float) -> str | None:
            if _totals_scales(stack, c, *_k0(stack, c, n_mu, n_phi), tolerance) is None]
     if not off:
         return None
-    return (f"transport: {len(off)} channel(s) keep the totals of their {n_mu} × {n_phi} directions (the converged "
-            f"azimuth-averaged total is more than {SCALE_RANGE[1] - 1:.0%} away from what the multiply scattered "
-            "spectrum carries, as in an optically thin layer): those totals can be off by the setting's angular "
-            "error (a few %)")
+    return (f"transport: {len(off)} channel(s) keep the totals of their {n_mu} × {n_phi} directions (scaling the "
+            "multiply scattered spectrum to the converged azimuth-averaged total would take a factor outside "
+            f"{SCALE_RANGE[0]:g}–{SCALE_RANGE[1]:g}, as in an optically thin layer): those totals can be off by the "
+            "setting's angular error (a few %)")
 
 
 def _k0(stack: Stack, c: int, n_mu: int, n_phi: int) -> tuple[float, float, float, float]:
@@ -712,9 +720,9 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     The transport is solved on each channel's :func:`coarse_frequencies` and interpolated
     (cubic spline in ln k; ∝ k² below the first frequency, where the spectra
     are flat), then scaled to the totals of :func:`converged_totals` (the angular setting decides the shape; its
-    0.5–0.8 % error in the totals on skin was most of its 2–3.5 % error in R(r) far from the entry point). R̂_ms leaves out the top layer's single scattering (added exactly
-    in r by the caller). Per-channel results are cached, so a second call for
-    the same stack (a finer radial grid) costs nothing.
+    0.5–0.8 % error in the totals on skin was most of its 2–3.5 % error in R(r) far from the entry point).
+    R̂_ms leaves out the top layer's single scattering (added exactly in r by the caller). Per-channel results
+    are cached, so a second call for the same stack (a finer radial grid) costs nothing.
     """
     from scipy.interpolate import CubicSpline
 
