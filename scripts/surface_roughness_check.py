@@ -1,0 +1,90 @@
+"""Flat-slab albedo of the comparison's reference and product bake against the view angle and the surface roughness.
+
+    ./run.sh out && .venv/bin/python scripts/surface_roughness_check.py out/metrics.json [--angles 0,30,50,70]
+        [--samples 256] [--roughness 0.4,0]
+
+A flat slab of the render's skin (its reference bands and its product bake, from the job's metrics.json) under a
+uniform white world, seen by an orthographic camera at each view angle: by reciprocity the pixel is the
+directional albedo (specular layer included). Prints one line per (model, roughness, angle): the reference with
+its glass boundary at each roughness, the product bake at the job's roughness (README, "Why the product bake is
+a few % darker than the reference").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("metrics")
+    ap.add_argument("--angles", default="0,30,50,70")
+    ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--roughness", default=None, help="reference glass roughness values (default: the job's, and 0)")
+    args = ap.parse_args()
+    import bpy  # first: bmesh and mathutils come with it
+    import bmesh
+    import mathutils
+    from multilayer_skin.addon.blender import cycles_harness as H
+    from multilayer_skin.addon.blender import render_scene as S
+    from multilayer_skin.addon.skin.presets import load_library
+
+    m = json.loads(Path(args.metrics).read_text())
+    skin = load_library("/nonexistent").get(m["preset"]).skin
+    g, bands, rough = m["reference_anisotropy"], m["bands"], float(m["roughness"])
+
+    def medium(d):
+        return {"sigma_a": d["sigma_a"], "sigma_s": (np.array(d["sigma_s_reduced"]) / (1 - g)).tolist()}
+
+    def albedo(build, theta: float) -> np.ndarray:
+        sc = H.reset_scene(args.samples, 1)
+        sc.world = H.uniform_world("white", (1.0, 1.0, 1.0))
+        sc.render.resolution_x = sc.render.resolution_y = 8
+        slab = H._box("slab", H.SLAB_SIZE, H.SLAB_DEPTH, H.AXIS_OFFSET)
+        bm = bmesh.new()
+        bm.from_mesh(slab.data)
+        bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=3, use_grid_fill=True)  # vertex normals along z
+        bm.to_mesh(slab.data)
+        bm.free()
+        build(slab)
+        bpy.context.view_layer.update()
+        top = max((slab.matrix_world @ v.co).z for v in slab.data.vertices)
+        cam_data = bpy.data.cameras.new("cam")
+        cam_data.type, cam_data.ortho_scale = "ORTHO", 1.0
+        cam = bpy.data.objects.new("cam", cam_data)
+        target = mathutils.Vector((0.0, 0.0, top))
+        t = math.radians(theta)
+        cam.location = target + 60.0 * mathutils.Vector((math.sin(t), 0.0, math.cos(t)))
+        cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
+        sc.collection.objects.link(cam)
+        sc.camera = cam
+        vals = []
+        for seed in (1, 2):
+            sc.cycles.seed = seed
+            sc.render.filepath = str(Path(tempfile.mkdtemp()) / "slab.exr")
+            bpy.ops.render.render(write_still=True)
+            vals.append(H.read_exr_mean(sc.render.filepath))
+        return np.mean(vals, axis=0)
+
+    angles = [float(a) for a in args.angles.split(",")]
+    roughs = [float(r) for r in args.roughness.split(",")] if args.roughness else [rough, 0.0]
+    for theta in angles:
+        def product(slab):
+            S.assign(S.baked_material("product", m["bakes"]["multipole"], rough, 1.0), [slab])
+        print(f"product bake   roughness {rough:g}  {theta:4.0f}°  {np.round(albedo(product, theta), 4)}", flush=True)
+        for r in roughs:
+            def reference(slab, r=r):
+                S.layered_reference(medium(bands["epidermis"]), medium(bands["dermis"]), skin.epidermis_mm, g, [slab],
+                                    1.0, eta=skin.eta, roughness=r)
+            print(f"reference      roughness {r:g}  {theta:4.0f}°  {np.round(albedo(reference, theta), 4)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
