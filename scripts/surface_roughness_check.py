@@ -5,9 +5,10 @@
 
 A flat slab of the render's skin (its reference bands and its product bake, from the job's metrics.json) under a
 uniform white world, seen by an orthographic camera at each view angle: by reciprocity the pixel is the
-directional albedo (specular layer included). Prints one line per (model, roughness, angle): the reference with
-its glass boundary at each roughness, the product bake at the job's roughness (README, "Why the product bake is
-a few % darker than the reference").
+directional albedo (specular layer included). Prints one line per model and angle: the product bake at the job's
+roughness, the reference with the surface the physics assumes (rough from outside, smooth from inside) and with
+its default rough Glass boundary at each roughness (README, "Why the product bake is a few % darker than the
+reference").
 """
 
 from __future__ import annotations
@@ -78,11 +79,17 @@ def main() -> int:
         def product(slab):
             S.assign(S.baked_material("product", m["bakes"]["multipole"], rough, 1.0), [slab])
         print(f"product bake   roughness {rough:g}  {theta:4.0f}°  {np.round(albedo(product, theta), 4)}", flush=True)
+        def reference(slab):
+            S.layered_reference(medium(bands["epidermis"]), medium(bands["dermis"]), skin.epidermis_mm, g, [slab], 1.0,
+                                eta=skin.eta, roughness=rough, smooth_exit=True)
+        print(f"reference      rough in {rough:g}, smooth out  {theta:4.0f}°  {np.round(albedo(reference, theta), 4)}",
+              flush=True)
         for r in roughs:
-            def reference(slab, r=r):
+            def rough_glass(slab, r=r):
                 S.layered_reference(medium(bands["epidermis"]), medium(bands["dermis"]), skin.epidermis_mm, g, [slab],
                                     1.0, eta=skin.eta, roughness=r)
-            print(f"reference      roughness {r:g}  {theta:4.0f}°  {np.round(albedo(reference, theta), 4)}", flush=True)
+            print(f"reference      glass roughness {r:g}  {theta:4.0f}°  {np.round(albedo(rough_glass, theta), 4)}",
+                  flush=True)
     return 0
 
 
