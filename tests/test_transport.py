@@ -407,3 +407,19 @@ def test_sparse_frequencies_outside_the_spectra_structure_change_little(monkeypa
     keep = (r[None, :] >= 0.01) & (dense.R > 1e-5 * ref)
     assert np.max(np.abs(sparse.R[keep] / dense.R[keep] - 1)) < 0.005
     assert np.array_equal(sparse.R_total, dense.R_total)
+
+
+def test_totals_sweep_against_adding_doubling():
+    """Single slabs in air (albedo 0.5–0.999, g 0–0.9, τ 0.1–∞, η 1.4) against iadpython at 32 points: the totals of
+    the default setting within 0.2 % (0.4 % where R < 0.01; measured ≤ 0.2 % and 0.34 %). The 4 × 6 directions
+    alone were up to 5.6 % off."""
+    worst = 0.0
+    for albedo in (0.5, 0.9, 0.99, 0.999):
+        for g in (0.0, 0.5, 0.8, 0.9):
+            for d in (0.1, 1.0, 10.0, math.inf):
+                st = _one(albedo, g, d, 1.4)
+                r_ad = float(stack_totals(st, 32)[0][0])
+                err = abs(_totals(st)[0] / r_ad - 1)
+                assert err < (2e-3 if r_ad >= 0.01 else 4e-3), (albedo, g, d, err)
+                worst = max(worst, err)
+    assert worst > 1e-5  # a real comparison, not the same numbers twice
