@@ -104,3 +104,26 @@ def test_rough_surface_is_what_cycles_specular_layer_reflects():
     for eta, roughness in ((1.4, 0.4), (1.33, 0.3), (1.45, 0.5)):
         assert specular_albedo(eta, roughness, samples=1024) == pytest.approx(
             rough_dielectric_reflectance(eta, roughness), rel=0.01)
+
+
+@pytest.mark.parametrize("roughness", [0.2, 0.4, 0.7])
+def test_rough_surface_transmits_reciprocally(roughness):
+    """A reciprocal BTDF obeys ∫T_from_outside 2μ dμ = η² ∫T_from_inside 2μ dμ (the Stokes relation of the smooth
+    case, per microfacet): the inside transmission integral, which :func:`rough_internal_reflectance` uses, against
+    the outside one (≈ 0.47 and 0.93 at η = 1.4; measured equal to 1e-4)."""
+    from multilayer_skin.addon.physics.fresnel import _rough_split
+
+    x, w = np.polynomial.legendre.leggauss(48)
+    mu, w = 0.5 * (x + 1), 0.5 * w
+    t_out = 2 * sum(wi * m * _rough_split(1.4, roughness, m, 96, False)[1] for m, wi in zip(mu, w))
+    t_in = 2 * sum(wi * m * _rough_split(1.4, roughness, m, 96, True)[1] for m, wi in zip(mu, w))
+    assert t_out / t_in == pytest.approx(1.4**2, rel=1e-3)
+
+
+def test_rough_surface_lets_out_what_a_smooth_one_reflects_totally():
+    from multilayer_skin.addon.physics.fresnel import fresnel_unpolarised, rough_internal_reflectance
+
+    for mu in (1.0, 0.8, 0.5, 0.2):  # smooth limit: Fresnel from inside, total beyond the critical angle
+        assert rough_internal_reflectance(1.4, 0.0, mu) == pytest.approx(float(fresnel_unpolarised(np.array([mu]), 1.4)[0]))
+    rough = [rough_internal_reflectance(1.4, 0.4, mu) for mu in (0.6, 0.3, 0.1)]  # beyond the critical μ 0.714
+    assert all(0.7 < r < 1.0 for r in rough)

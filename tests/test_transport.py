@@ -423,3 +423,19 @@ def test_totals_sweep_against_adding_doubling():
                 assert err < (2e-3 if r_ad >= 0.01 else 4e-3), (albedo, g, d, err)
                 worst = max(worst, err)
     assert worst > 1e-5  # a real comparison, not the same numbers twice
+
+
+def test_a_rough_surface_lets_more_light_out():
+    """The rough-exit study (:func:`transport.rough_surface_totals`): smooth at roughness 0, energy kept by a
+    conservative half-space under a rough face (within 1e-3), and fitzpatrick_iii's three reference bands 2–5 %
+    brighter at roughness 0.4 (+2.4/+3.4/+4.0 %; Cycles' flat-slab renders, rough Glass against rough-outside /
+    smooth-inside: +1.1/+2.1/+3.5 %, README)."""
+    stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (615.0, 566.0, 449.0))
+    smooth, _ = tr.rough_surface_totals(stack, 0.0)
+    assert np.allclose(smooth, compute_profile(stack, [0.0], model="transport").R_total, rtol=1e-12)
+    rough, _ = tr.rough_surface_totals(stack, 0.4)
+    assert np.all((rough / smooth > 1.01) & (rough / smooth < 1.06))
+    conservative = _one(1.0, 0.8, math.inf, 1.4)
+    assert tr.rough_surface_totals(conservative, 0.4)[0][0] == pytest.approx(1.0, abs=1e-3)
+    with pytest.raises(InputError, match="roughness"):
+        tr.rough_surface_totals(stack, 1.5)

@@ -99,6 +99,22 @@ def rough_dielectric_reflectance(eta: float, roughness: float, mu: float = 1.0, 
     surface (f_r = D F G₂ / (4 μ μᵢ) and dωᵢ = 4 (o·h) dω_h). Gauss–Legendre in cos θ_h and φ_h (``n`` × ``n``,
     ~1e-5). ``roughness`` → 0 gives the smooth Fresnel reflectance F(μ). ``eta``: n_skin / n_outside.
     """
+    return _rough_split(eta, roughness, mu, n, inside=False)[0]
+
+
+def rough_internal_reflectance(eta: float, roughness: float, mu: float, n: int = 96) -> float:
+    """The share of light inside the skin (cos θ = ``mu`` to the normal) that its rough surface reflects back in,
+    of what it does not lose to shadowing: E_r / (E_r + E_t), with E_r as in :func:`rough_dielectric_reflectance`
+    but the microfacet Fresnel from inside (total internal reflection, :func:`fresnel_unpolarised`) and
+    E_t = ∫ D (1 − F) G₂(o, t) (o·h) / μ dω_h through the facets that refract (t: Snell at each facet; the BTDF's
+    Jacobian cancels as E_r's does). A smooth surface (``roughness`` → 0) gives F(μ): 1 beyond the critical angle,
+    where a rough one lets part of the light out."""
+    r, t = _rough_split(eta, roughness, mu, n, inside=True)
+    return r / (r + t) if r + t > 0 else 1.0
+
+
+def _rough_split(eta: float, roughness: float, mu: float, n: int, inside: bool) -> tuple[float, float]:
+    """(E_r, E_t) of the GGX dielectric for a beam at cos θ = ``mu`` from outside or from inside."""
     eta, roughness, mu = float(eta), float(roughness), float(mu)
     if not (np.isfinite(eta) and eta > 0):
         raise ValueError(f"relative index must be finite and > 0, got {eta!r}")
@@ -106,9 +122,11 @@ def rough_dielectric_reflectance(eta: float, roughness: float, mu: float = 1.0, 
         raise ValueError(f"roughness must be in [0, 1], got {roughness!r}")
     if not 0.0 < mu <= 1.0:
         raise ValueError(f"mu must be in (0, 1], got {mu!r}")
+    fresnel = fresnel_unpolarised if inside else fresnel_outside
     alpha = roughness**2
     if alpha < 1e-4:
-        return float(fresnel_outside(np.array([mu]), eta)[0])
+        f = float(fresnel(np.array([mu]), eta)[0])
+        return f, 1.0 - f
     a2 = alpha * alpha
     # D is concentrated near the normal for small α: integrate in t ∈ (0, 1) with tan²θ_h = α² t / (1 − t)
     t, wt = np.polynomial.legendre.leggauss(n)
@@ -128,14 +146,20 @@ def rough_dielectric_reflectance(eta: float, roughness: float, mu: float = 1.0, 
     i_z = 2.0 * oh * h[..., 2] - o[2]
 
     def lam(cos_t):
-        c = np.clip(cos_t, 1e-12, 1.0)
+        c = np.clip(np.abs(cos_t), 1e-12, 1.0)
         return 0.5 * (-1.0 + np.sqrt(1.0 + a2 * (1.0 - c * c) / (c * c)))
 
+    F = fresnel(np.clip(oh, 0.0, 1.0).ravel(), eta).reshape(oh.shape)
+    measure = (wt * d_cos)[:, None] * wp[None, :]
     ok = (oh > 0) & (i_z > 0)
-    g2 = 1.0 / (1.0 + lam(mu) + lam(i_z))
-    F = fresnel_outside(np.clip(oh, 0.0, 1.0).ravel(), eta).reshape(oh.shape)
-    integrand = np.where(ok, D[:, None] * F * g2 * oh / mu, 0.0)
-    return float(np.sum(integrand * (wt * d_cos)[:, None] * wp[None, :]))
+    e_r = np.where(ok, D[:, None] * F * oh / mu / (1.0 + lam(mu) + lam(i_z)), 0.0)
+    # refraction at each facet: relative index from o's side to the other (η inside, 1/η from outside)
+    rel = eta if inside else 1.0 / eta
+    k = 1.0 - rel * rel * (1.0 - np.clip(oh, 0.0, 1.0) ** 2)
+    t_z = -rel * o[2] + (rel * oh - np.sqrt(np.maximum(k, 0.0))) * h[..., 2]
+    through = (oh > 0) & (k > 0) & (t_z < 0)
+    e_t = np.where(through, D[:, None] * (1.0 - F) * oh / mu / (1.0 + lam(mu) + lam(t_z)), 0.0)
+    return float(np.sum(e_r * measure)), float(np.sum(e_t * measure))
 
 
 def fresnel_outside(cos_i: np.ndarray, eta: float) -> np.ndarray:

@@ -386,13 +386,22 @@ def _cover(a: Interior, R_b: np.ndarray, u_b: np.ndarray) -> tuple[np.ndarray, n
 
 
 @lru_cache(maxsize=64)
-def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float
+def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, roughness: float = 0.0
           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """(Fresnel reflection operator, flux leaving per unit radiance — real basis —, F at normal incidence, flux
-    leaving per direction) of a face of relative index η on that quadrature (cached)."""
+    leaving per direction) of a face of relative index η on that quadrature (cached). ``roughness`` > 0: a rough
+    (GGX) face, each direction reflected back with the rough surface's internal reflectance
+    (:func:`.fresnel.rough_internal_reflectance`) into its mirror direction (the spread of the reflected light
+    over directions is left out)."""
     q, V = quadrature(n_mu, n_phi, mu_c), real_basis(n_mu, n_phi)
-    F = fresnel_unpolarised(q.mu, eta)
-    F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
+    if roughness > 0.0:
+        from .fresnel import rough_internal_reflectance
+
+        values = {m: rough_internal_reflectance(eta, roughness, m) for m in (*np.unique(q.mu).tolist(), 1.0)}
+        F, F0 = np.array([values[m] for m in q.mu.tolist()]), values[1.0]
+    else:
+        F = fresnel_unpolarised(q.mu, eta)
+        F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
     leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
     return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
 
@@ -437,7 +446,7 @@ def _phases(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], g: float) ->
     return phase_matrices(quadrature(n_mu, n_phi, mu_c), delta_m(g, legendre_order(n_mu, n_phi))[1])
 
 
-def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
+def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int, roughness: float = 0.0
                           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
     """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top.
 
@@ -471,7 +480,7 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
             a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
                 if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
-    F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top)
+    F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top, roughness)
     R_ss = (ss @ leave_t).real
     if stack.layers[-1].is_semi_infinite:  # lit from the top only: fold the layers onto the half-space
         R_in, u_in = parts[-1].Rt, parts[-1].ut
@@ -519,17 +528,18 @@ def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]
     return (*layer.scattering(c), float(layer.thickness_mm), float(layer.eta))
 
 
-def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int):
+def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int, roughness: float = 0.0):
     """(R̂_ms, T̂, T_collimated, R_collimated) of channel c on frequencies ``k``, memoised by the layers' values."""
     key = tuple(_layer_key(layer, c) for layer in stack.layers)
-    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi)
+    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi, roughness)
 
 
 @lru_cache(maxsize=2048)
-def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int):
+def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int,
+                    roughness: float = 0.0):
     stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
                   outside_eta, below_eta)
-    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
+    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi, roughness)
     return ms, T, coll, r_coll
 
 
@@ -622,10 +632,12 @@ def _single_scattering_total(stack: Stack, c: int, order: int) -> float:
     return single_scattering_total(sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), st)
 
 
-def converged_totals(stack: Stack, c: int, n_mu: int) -> tuple[float, float]:
+def converged_totals(stack: Stack, c: int, n_mu: int, roughness: float = 0.0) -> tuple[float, float]:
     """(R_total, T_total) of channel c from the azimuth-averaged discrete-ordinates solve with ``n_mu`` directions
-    per hemisphere at k = 0 (:data:`TOTALS_MU`): single scattering exact, both collimated parts included."""
-    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, 0)
+    per hemisphere at k = 0 (:data:`TOTALS_MU`): single scattering exact, both collimated parts included.
+    ``roughness``: the top face rough from inside (:func:`_face`; the single scattering then still leaves through a
+    smooth face)."""
+    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, 0, roughness)
     return (float(ms[0]) + _single_scattering_total(stack, c, legendre_order(n_mu, 0)) + r_coll,
             float(tt[0]) + coll)
 
@@ -687,6 +699,19 @@ def angular_error_estimate(stack: Stack, tolerance: float) -> float:
         if fine > 0:
             worst = max(worst, abs(have / fine - 1.0))
     return float(worst)
+
+
+@one_blas_thread
+def rough_surface_totals(stack: Stack, roughness: float, tolerance: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """(R_total, T_total) per channel (per unit flux entering) with the top face rough from inside: what a rough
+    skin surface (GGX, Blender roughness ``roughness``) lets out, where profiles, bakes and the presets assume a
+    smooth exit. A study (README, "Why the product bake is a few % darker than the reference"), not a model
+    option yet."""
+    if not 0.0 <= roughness <= 1.0:
+        raise InputError(f"roughness must be in 0–1, got {roughness!r}", where="roughness")
+    n_mu = TOTALS_MU[settings_for(tolerance, max_anisotropy(stack))[:2]]
+    R, T = zip(*(converged_totals(stack, c, n_mu, float(roughness)) for c in range(stack.n_channels)))
+    return np.array(R), np.array(T)
 
 
 def max_anisotropy(stack: Stack) -> float:
