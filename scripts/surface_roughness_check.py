@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +27,6 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--roughness", default=None, help="reference glass roughness values (default: the job's, and 0)")
     args = ap.parse_args()
-    import bpy  # first: bmesh and mathutils come with it
-    import bmesh
-    import mathutils
     from multilayer_skin.addon.blender import cycles_harness as H
     from multilayer_skin.addon.blender import render_scene as S
     from multilayer_skin.addon.skin.presets import load_library
@@ -44,34 +39,10 @@ def main() -> int:
         return {"sigma_a": d["sigma_a"], "sigma_s": (np.array(d["sigma_s_reduced"]) / (1 - g)).tolist()}
 
     def albedo(build, theta: float) -> np.ndarray:
-        sc = H.reset_scene(args.samples, 1)
-        sc.world = H.uniform_world("white", (1.0, 1.0, 1.0))
-        sc.render.resolution_x = sc.render.resolution_y = 8
-        slab = H._box("slab", H.SLAB_SIZE, H.SLAB_DEPTH, H.AXIS_OFFSET)
-        bm = bmesh.new()
-        bm.from_mesh(slab.data)
-        bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=3, use_grid_fill=True)  # vertex normals along z
-        bm.to_mesh(slab.data)
-        bm.free()
+        sc, slab = H.white_world_slab(args.samples)
         build(slab)
-        bpy.context.view_layer.update()
-        top = max((slab.matrix_world @ v.co).z for v in slab.data.vertices)
-        cam_data = bpy.data.cameras.new("cam")
-        cam_data.type, cam_data.ortho_scale = "ORTHO", 1.0
-        cam = bpy.data.objects.new("cam", cam_data)
-        target = mathutils.Vector((0.0, 0.0, top))
-        t = math.radians(theta)
-        cam.location = target + 60.0 * mathutils.Vector((math.sin(t), 0.0, math.cos(t)))
-        cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
-        sc.collection.objects.link(cam)
-        sc.camera = cam
-        vals = []
-        for seed in (1, 2):
-            sc.cycles.seed = seed
-            sc.render.filepath = str(Path(tempfile.mkdtemp()) / "slab.exr")
-            bpy.ops.render.render(write_still=True)
-            vals.append(H.read_exr_mean(sc.render.filepath))
-        return np.mean(vals, axis=0)
+        H.albedo_camera(sc, slab, theta)
+        return H.mean_over_seeds(sc)
 
     angles = [float(a) for a in args.angles.split(",")]
     roughs = [float(r) for r in args.roughness.split(",")] if args.roughness else [rough, 0.0]

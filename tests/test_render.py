@@ -3,8 +3,6 @@
 import json
 import subprocess
 import sys
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -99,9 +97,7 @@ def test_reference_volumes_behind_a_dielectric_match_the_monte_carlo():
     air above). Within 3 % per channel. Two faults this found: Cycles' Filter Glossy (default 1) roughened the glass
     after a volume bounce (27 % dark), and a shell with two shaders (glass outside, transparent inside) broke the
     volume stack (7–11 % dark)."""
-    bpy = pytest.importorskip("bpy")
     pytest.importorskip("numba")
-    import bmesh
     from multilayer_skin.addon.blender import cycles_harness as H
     from multilayer_skin.addon.blender import render_scene as S
     from multilayer_skin.addon.blender.edge_anchor import rgb_stack
@@ -112,34 +108,15 @@ def test_reference_volumes_behind_a_dielectric_match_the_monte_carlo():
     stack = rgb_stack(skin, [614.0, 564.0, 449.0])
     mc = simulate_stack(stack, 60_000, np.array([0.0, 1.0]))
     want = mc.R_total * (1 - mc.R_specular) + mc.R_specular
-    sc = H.reset_scene(256, 1)
-    sc.world = H.uniform_world("white", (1.0, 1.0, 1.0))
-    sc.render.resolution_x = sc.render.resolution_y = 8
-    slab = H._box("slab", 400.0, 100.0, H.AXIS_OFFSET)
-    bm = bmesh.new()
-    bm.from_mesh(slab.data)
-    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=3, use_grid_fill=True)  # vertex normals along z on top
-    bm.to_mesh(slab.data)
-    bm.free()
+    sc, slab = H.white_world_slab(256)
 
     def layer(lay):
         return {"sigma_a": lay.sigma_a.tolist(), "sigma_s": (lay.sigma_s_reduced / (1 - lay.g)).tolist()}
 
     S.layered_reference(layer(stack.layers[0]), layer(stack.layers[1]), skin.epidermis_mm, skin.anisotropy, [slab],
                         1.0, eta=skin.eta, roughness=0.0)
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type, cam_data.ortho_scale = "ORTHO", 1.0
-    cam = bpy.data.objects.new("cam", cam_data)
-    cam.location = (0, 0, 50)
-    sc.collection.objects.link(cam)
-    sc.camera = cam
-    got = []
-    for seed in (1, 2):
-        sc.cycles.seed = seed
-        sc.render.filepath = str(Path(tempfile.mkdtemp()) / "slab.exr")
-        bpy.ops.render.render(write_still=True)
-        got.append(H.read_exr_mean(sc.render.filepath))
-    got = np.mean(got, axis=0)
+    H.albedo_camera(sc, slab)
+    got = H.mean_over_seeds(sc)
     assert got == pytest.approx(want, rel=0.03), (got, want)
 
 

@@ -370,6 +370,54 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     return x, cols.mean(axis=1), cols.std(axis=1, ddof=1) / math.sqrt(rows)
 
 
+def white_world_slab(samples: int, name: str = "slab"):
+    """(scene, slab) for directional-albedo renders: a flat slab (its top subdivided so the vertex normals point
+    along z) under a uniform white world, 8 × 8 px; add the material and a camera (:func:`albedo_camera`)."""
+    bpy = _bpy()
+    import bmesh
+
+    sc = reset_scene(samples, 1)
+    sc.world = uniform_world("white", (1.0, 1.0, 1.0))
+    sc.render.resolution_x = sc.render.resolution_y = 8
+    slab = _box(name, SLAB_SIZE, SLAB_DEPTH, AXIS_OFFSET)
+    bm = bmesh.new()
+    bm.from_mesh(slab.data)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=3, use_grid_fill=True)
+    bm.to_mesh(slab.data)
+    bm.free()
+    bpy.context.view_layer.update()
+    return sc, slab
+
+
+def albedo_camera(sc, slab, view_deg: float = 0.0, distance: float = 60.0) -> None:
+    """An orthographic camera (1 unit across) on the slab's top centre, ``view_deg`` from its normal."""
+    bpy = _bpy()
+    import mathutils
+
+    top = max((slab.matrix_world @ v.co).z for v in slab.data.vertices)
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type, cam_data.ortho_scale = "ORTHO", 1.0
+    cam = bpy.data.objects.new("cam", cam_data)
+    target = mathutils.Vector((0.0, 0.0, top))
+    t = math.radians(view_deg)
+    cam.location = target + distance * mathutils.Vector((math.sin(t), 0.0, math.cos(t)))
+    cam.rotation_euler = (target - cam.location).to_track_quat("-Z", "Y").to_euler()
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+
+
+def mean_over_seeds(sc, seeds=(1, 2)) -> np.ndarray:
+    """Mean pixel (RGB) of the scene rendered once per seed, averaged over the seeds."""
+    bpy = _bpy()
+    vals = []
+    for seed in seeds:
+        sc.cycles.seed = seed
+        sc.render.filepath = os.path.join(tempfile.mkdtemp(prefix="mls_albedo_"), "slab.exr")
+        bpy.ops.render.render(write_still=True)
+        vals.append(read_exr_mean(sc.render.filepath))
+    return np.mean(vals, axis=0)
+
+
 def read_exr_mean(path: str) -> np.ndarray:
     """Mean RGB of an EXR (OpenImageIO)."""
     return read_exr(path)[..., :3].reshape(-1, 3).mean(axis=0)
