@@ -5,10 +5,10 @@
 
 A flat slab of the render's skin (its reference bands and its product bake, from the job's metrics.json) under a
 uniform white world, seen by an orthographic camera at each view angle: by reciprocity the pixel is the
-directional albedo (specular layer included). Prints one line per model and angle: the product bake at the job's
-roughness, the reference with the surface the physics assumes (rough from outside, smooth from inside) and with
-its default rough Glass boundary at each roughness (README, "Why the product bake is a few % darker than the
-reference").
+directional albedo (specular layer included). ``--grazing`` lights it from a band of sky 70–84° from the normal
+instead (a terminator's light). Prints one line per model and angle: the product bake at the job's roughness and
+the reference with its Glass boundary at each roughness (README, "Why the product bake is a few % darker than
+the reference").
 """
 
 from __future__ import annotations
@@ -26,6 +26,9 @@ def main() -> int:
     ap.add_argument("--angles", default="0,30,50,70")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--roughness", default=None, help="reference glass roughness values (default: the job's, and 0)")
+    ap.add_argument("--grazing", action="store_true",
+                    help="light only from a band of sky 70–84° from the normal on one side (where a terminator is "
+                         "lit), instead of the whole white world")
     args = ap.parse_args()
     from multilayer_skin.addon.blender import cycles_harness as H
     from multilayer_skin.addon.blender import render_scene as S
@@ -38,8 +41,34 @@ def main() -> int:
     def medium(d):
         return {"sigma_a": d["sigma_a"], "sigma_s": (np.array(d["sigma_s_reduced"]) / (1 - g)).tolist()}
 
+    def grazing_band(world) -> None:
+        """The world's Background strength × 1 for directions 70–84° from +z with x > 0, else 0."""
+        nodes, links = world.node_tree.nodes, world.node_tree.links
+        bg = next(n for n in nodes if n.type == "BACKGROUND")
+        coord, xyz = nodes.new("ShaderNodeTexCoord"), nodes.new("ShaderNodeSeparateXYZ")
+        links.new(coord.outputs["Generated"], xyz.inputs[0])
+        tests = []
+        for axis, op, value in (("Z", "GREATER_THAN", np.cos(np.radians(84))), ("Z", "LESS_THAN", np.cos(np.radians(70))),
+                                ("X", "GREATER_THAN", 0.0)):
+            node = nodes.new("ShaderNodeMath")
+            node.operation = op
+            links.new(xyz.outputs[axis], node.inputs[0])
+            node.inputs[1].default_value = float(value)
+            tests.append(node)
+        both = nodes.new("ShaderNodeMath")
+        both.operation = "MULTIPLY"
+        links.new(tests[0].outputs[0], both.inputs[0])
+        links.new(tests[1].outputs[0], both.inputs[1])
+        band = nodes.new("ShaderNodeMath")
+        band.operation = "MULTIPLY"
+        links.new(both.outputs[0], band.inputs[0])
+        links.new(tests[2].outputs[0], band.inputs[1])
+        links.new(band.outputs[0], bg.inputs["Strength"])
+
     def albedo(build, theta: float) -> np.ndarray:
         sc, slab = H.white_world_slab(args.samples)
+        if args.grazing:
+            grazing_band(sc.world)
         build(slab)
         H.albedo_camera(sc, slab, theta)
         return H.mean_over_seeds(sc)
@@ -50,11 +79,6 @@ def main() -> int:
         def product(slab):
             S.assign(S.baked_material("product", m["bakes"]["multipole"], rough, 1.0), [slab])
         print(f"product bake   roughness {rough:g}  {theta:4.0f}°  {np.round(albedo(product, theta), 4)}", flush=True)
-        def reference(slab):
-            S.layered_reference(medium(bands["epidermis"]), medium(bands["dermis"]), skin.epidermis_mm, g, [slab], 1.0,
-                                eta=skin.eta, roughness=rough, smooth_exit=True)
-        print(f"reference      rough in {rough:g}, smooth out  {theta:4.0f}°  {np.round(albedo(reference, theta), 4)}",
-              flush=True)
         for r in roughs:
             def rough_glass(slab, r=r):
                 S.layered_reference(medium(bands["epidermis"]), medium(bands["dermis"]), skin.epidermis_mm, g, [slab],

@@ -136,8 +136,7 @@ def test_principled_volume_inputs_give_the_coefficients(sigma_a, sigma_s):
     assert scatter == pytest.approx(sigma_s, abs=1e-12) and absorb == pytest.approx(sigma_a, abs=1e-12)
 
 
-@pytest.mark.parametrize("smooth_exit", [False, True])
-def test_reference_media_fit_cycles_closure_budget(smooth_exit):
+def test_reference_media_fit_cycles_closure_budget():
     """Cycles sizes a shader's closures statically (ShaderGraph::get_num_closures: 32 per volume closure node, 2 per
     glass, 8 per Principled BSDF, 1 otherwise) and warned "Maximum number of closures exceeded: 65 > 64" for the
     reference's media (Volume Absorption + Volume Scatter + a transparent surface). Every material the reference
@@ -149,7 +148,7 @@ def test_reference_media_fit_cycles_closure_budget(smooth_exit):
     H.reset_scene(4, 1)
     slab = H._box("slab", 400.0, 100.0, H.AXIS_OFFSET)
     layer = {"sigma_a": [0.05, 0.2, 0.9], "sigma_s": [20.0, 25.0, 30.0]}
-    S.layered_reference(layer, layer, 0.1, 0.8, [slab], 1.0, eta=1.4, roughness=0.4, smooth_exit=smooth_exit)
+    S.layered_reference(layer, layer, 0.1, 0.8, [slab], 1.0, eta=1.4, roughness=0.4)
     cost = {"PRINCIPLED_VOLUME": 32, "VOLUME_SCATTER": 32, "VOLUME_ABSORPTION": 32, "BSDF_GLASS": 2,
             "BSDF_PRINCIPLED": 8, "SUBSURFACE_SCATTERING": 3}
     counted = 0

@@ -428,8 +428,8 @@ def test_totals_sweep_against_adding_doubling():
 def test_a_rough_surface_lets_more_light_out():
     """The rough-exit study (:func:`transport.rough_surface_totals`): smooth at roughness 0, energy kept by a
     conservative half-space under a rough face (within 1e-3), and fitzpatrick_iii's three reference bands 2–5 %
-    brighter at roughness 0.4 (+2.4/+3.4/+4.0 %; Cycles' flat-slab renders, rough Glass against rough-outside /
-    smooth-inside: +1.1/+2.1/+3.5 %, README)."""
+    brighter at roughness 0.4 (+2.4/+3.4/+4.0 %; Cycles' flat-slab renders, rough Glass against smooth Glass:
+    +1.1/+2.0/+4.0 %, README)."""
     stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (615.0, 566.0, 449.0))
     smooth, _ = tr.rough_surface_totals(stack, 0.0)
     assert np.allclose(smooth, compute_profile(stack, [0.0], model="transport").R_total, rtol=1e-12)

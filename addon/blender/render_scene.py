@@ -297,18 +297,16 @@ def _volume_material(name: str, sigma_a_mm, sigma_s_mm, g: float, mm_per_unit: f
 
 
 def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, objects=None,
-                      mm_per_unit: float | None = None, eta: float | None = None, roughness: float = 0.4,
-                      smooth_exit: bool = False) -> None:
+                      mm_per_unit: float | None = None, eta: float | None = None, roughness: float = 0.4) -> None:
     """(4) Ground truth: each skin object becomes an epidermis shell of the preset's thickness over a dermis
     volume (separate objects, transparent faces, one shader each), path traced in Cycles (:data:`VOLUME_BOUNCES`
     bounces) with anisotropy ``g``.
 
     ``eta`` a number: the object itself becomes the skin's dielectric surface just above the layers (Glass BSDF of
     index ``eta`` and ``roughness``, no volume): Fresnel in and out, total internal reflection, and the specular
-    reflection of the other models. A rough surface lets 2–4 % more light out of fitzpatrick_iii at roughness 0.4
-    than the smooth exit the profile physics, the Monte Carlo and the presets' colour match assume (README).
-    ``smooth_exit``: the surface those assume instead — rough from outside, smooth from inside
-    (:func:`_skin_surface_material`; a diagnostic, ``scripts/surface_roughness_check.py``). The boundary blocks
+    reflection of the other models. A rough surface lets 1–4 % more light out of fitzpatrick_iii at roughness 0.4
+    than the smooth exit the profile physics, the Monte Carlo and the presets' colour match assume (README,
+    ``scripts/surface_roughness_check.py``). The boundary blocks
     next-event estimation from inside, so only large lights and a bright world reach the walk
     (:func:`build_scene`). ``eta`` None: index-matched (the object is hidden). Measured on flat slabs against the
     project's Monte Carlo (tests/test_render.py).
@@ -327,8 +325,7 @@ def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, obje
     gap = INTERFACE_GAP * d_units
     epi_mat = _volume_material("Reference epidermis", epi["sigma_a"], epi["sigma_s"], g, scale)
     derm_mat = _volume_material("Reference dermis", derm["sigma_a"], derm["sigma_s"], g, scale)
-    boundary = None if eta is None else (_skin_surface_material if smooth_exit else _glass_material)(
-        "Reference surface", eta, roughness)
+    boundary = None if eta is None else _glass_material("Reference surface", eta, roughness)
     for obj in list(objects or skin_objects()):
         # the layers are separate objects, each with one shader: a shell whose faces carry two shaders (glass outside,
         # transparent inside) broke Cycles' volume stack (a flat slab rendered 7–11 % dark)
@@ -373,28 +370,4 @@ def _glass_material(name: str, eta: float, roughness: float):
     glass.inputs["IOR"].default_value = float(eta)
     glass.inputs["Roughness"].default_value = float(roughness)
     mat.node_tree.links.new(glass.outputs[0], out.inputs["Surface"])
-    return mat
-
-
-def _skin_surface_material(name: str, eta: float, roughness: float):
-    """The skin's surface as the profile physics and the presets have it, without a volume: seen from outside a
-    rough dielectric (Glass BSDF of ``roughness``: the specular reflection of the other models, and the light
-    entering), seen from inside (back faces) a smooth one (Fresnel out, total internal reflection), the exit the
-    profile physics, the Monte Carlo and the presets' colour match assume. (A smooth refraction under a
-    Fresnel-weighted Glossy coat, the other way to build it, rendered 1–2.5 % darker than smooth glass at
-    roughness 0 and was dropped.)"""
-    from .cycles_harness import empty_material
-
-    mat, out = empty_material(name)
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    outside, inside = nodes.new("ShaderNodeBsdfGlass"), nodes.new("ShaderNodeBsdfGlass")
-    for node, rough in ((outside, roughness), (inside, 0.0)):
-        node.inputs["IOR"].default_value = float(eta)
-        node.inputs["Roughness"].default_value = float(rough)
-    geometry = nodes.new("ShaderNodeNewGeometry")
-    face = nodes.new("ShaderNodeMixShader")
-    links.new(geometry.outputs["Backfacing"], face.inputs[0])
-    links.new(outside.outputs[0], face.inputs[1])
-    links.new(inside.outputs[0], face.inputs[2])
-    links.new(face.outputs[0], out.inputs["Surface"])
     return mat
