@@ -58,10 +58,10 @@ from .layers import Layer, Stack
 
 #: (tolerance floor, N_μ polar nodes per hemisphere, N_φ azimuth nodes on [0, π], spatial frequencies per decade
 #: at which the transport is solved, a cubic spline in ln k between): the first row whose floor is ≤ the requested
-#: tolerance. Against 8 × 10 on fitzpatrick_i/iii/vi at 21 wavelengths (README "Physics", transport): 4 × 6 is
-#: 0.5–0.8 % off in totals and 2–4 % in R(r) from 2ℓ of the dermis out (~45 ms per wavelength on one core), 6 × 8
-#: within 0.5 % and 1 % (~3.5× the time), 8 × 10 ~20×. 8 frequencies per decade left the darkest preset's far
-#: tail (R ~ 1e-4 of its peak) ringing; 12 were 3–25 % off there.
+#: tolerance. The totals come from :func:`converged_totals` at every row; against 8 × 10 on fitzpatrick_i/iii/vi
+#: at 21 wavelengths (README "Physics", transport) 4 × 6 shapes R(r) within 1.1 % from 0.05 mm to 2ℓ of the
+#: dermis and 1 % beyond (~25 ms per wavelength on one core), 6 × 8 within 1 % (~3.5× the time), 8 × 10 ~26×.
+#: 8 frequencies per decade left the darkest preset's far tail (R ~ 1e-4 of its peak) ringing; 12 were 3–25 % off.
 SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
 
 
@@ -626,10 +626,7 @@ def near_field_resolved_from(stack: Stack, tolerance: float) -> float:
 
 def _single_scattering_total(stack: Stack, c: int, order: int) -> float:
     """The top layer's exact once-scattered total of channel c, attenuated with the δ-M σt* of that Legendre order."""
-    top = stack.layers[0]
-    sa, sigma_s, g = top.scattering(c)
-    st = sa + (1.0 - delta_m(g, order)[0]) * sigma_s
-    return single_scattering_total(sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), st)
+    return single_scattering_total(*_top_single_scattering(stack, c, order))
 
 
 def converged_totals(stack: Stack, c: int, n_mu: int, roughness: float = 0.0) -> tuple[float, float]:
@@ -787,11 +784,16 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     return R, T, coll, r_coll
 
 
-def _top_single_scattering(stack: Stack, c: int, tolerance: float) -> tuple[float, ...]:
-    """Arguments of :func:`.beam_diffusion.single_scattering` for the TMS term of channel c."""
+def _setting_order(stack: Stack, tolerance: float) -> int:
+    """Legendre order of the angular setting this tolerance picks for the stack."""
+    return legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2])
+
+
+def _top_single_scattering(stack: Stack, c: int, order: int) -> tuple[float, ...]:
+    """Arguments of :func:`.beam_diffusion.single_scattering` for the TMS term of channel c at that δ-M order."""
     top = stack.layers[0]
     sa, sigma_s, g = top.scattering(c)
-    f, _ = delta_m(g, legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2]))
+    f, _ = delta_m(g, order)
     return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s
 
 
@@ -803,14 +805,14 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
     forward peak is still "unscattered", so the once-scattered light that
     replaces the solver's own is the scaled problem's (Nakajima & Tanaka 1988).
     """
-    out = []
+    out, order = [], _setting_order(stack, tolerance)
     for c in range(stack.n_channels):
-        sa, ss, g, eta, d, st = _top_single_scattering(stack, c, tolerance)
+        sa, ss, g, eta, d, st = _top_single_scattering(stack, c, order)
         out.append(single_scattering(sa, ss, g, eta, d, r_mm, sigma_t=st))
     return np.array(out)
 
 
 def single_scattering_totals(stack: Stack, tolerance: float = 1e-4) -> np.ndarray:
     """∫ of :func:`single_scattering_profile` per channel (C,)."""
-    order = legendre_order(*settings_for(tolerance, max_anisotropy(stack))[:2])
+    order = _setting_order(stack, tolerance)
     return np.array([_single_scattering_total(stack, c, order) for c in range(stack.n_channels)])
