@@ -7,7 +7,9 @@ file/field and the reason to stderr and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import os
 import sys
 from typing import Callable, Sequence
@@ -115,6 +117,28 @@ def resolve_source(args):
     return "skin", SkinParameters().replace(**overrides), None
 
 
+ROUGHNESS_HELP = ("the skin surface's GGX roughness (Blender's Roughness, 0–1): what it lets out of the skin and, "
+                  "for a bake, in (the preset's, else 0.4 for skin and the stack's own for a stack)")
+
+
+def add_roughness_option(p) -> None:
+    p.add_argument("--roughness", type=float, default=None, help=ROUGHNESS_HELP)
+
+
+def surface_roughness(args, preset, kind: str = "skin") -> float | None:
+    """--roughness, else the preset's surface, else the skin default (None for a stack: its own)."""
+    from .skin.presets import DEFAULT_ROUGHNESS
+
+    r = getattr(args, "roughness", None)
+    if r is None and preset is not None and preset.kind == "skin":
+        r = preset.roughness
+    if r is None:
+        return DEFAULT_ROUGHNESS if kind == "skin" else None
+    if isinstance(r, bool) or not (math.isfinite(r) and 0.0 <= r <= 1.0):
+        raise InputError(f"must be in 0–1, got {r!r}", where="--roughness")
+    return float(r)
+
+
 def colour_settings(args):
     from .skin.colour_pipeline import illuminant_name, working_space_name
     from .skin.spectral_profile import ColourSettings
@@ -141,6 +165,7 @@ def _add_profile(sub) -> None:
                         "picks the directions of the profile's shape (4x6 from 1e-5, 6x8 from 1e-7, else 8x10) and "
                         "of the azimuth-averaged solve that gives the totals (24, 32, 48), whose error estimate "
                         "the JSON's grid.angular_error_estimate gives")
+    add_roughness_option(p)
     p.add_argument("--spectral", action="store_true", help="with skin parameters: add the per-wavelength profiles")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_profile)
@@ -170,15 +195,18 @@ def _cmd_profile(args) -> int:
     t0 = time.perf_counter()
     kind, source, preset = resolve_source(args)
     r = parse_floats(args.r_mm, "--r-mm") if args.r_mm else None
+    roughness = surface_roughness(args, preset, kind)
     if kind == "stack":
         if args.spectral:
             raise InputError("--spectral applies to skin parameters, not explicit stacks", where="--spectral")
+        if roughness is not None:
+            source = dataclasses.replace(source, roughness=roughness)
         prof = compute_profile(source, r, model=args.model, combine=args.combine, tolerance=args.tolerance)
         payload = prof.to_json()
     else:
         settings = colour_settings(args)
         prof, spectral = skin_profile(source, r, settings=settings, model=args.model, combine=args.combine,
-                                      tolerance=args.tolerance)
+                                      tolerance=args.tolerance, roughness=roughness)
         prof.timing_ms = (time.perf_counter() - t0) * 1e3
         payload = prof.to_json()
         payload["skin"] = source.to_dict()
@@ -189,11 +217,12 @@ def _cmd_profile(args) -> int:
                 k: spectral.to_json()[k] for k in ("R", "T", "R_total", "T_total", "T_collimated")}}
     if preset is not None:
         payload["preset"] = preset.name
+    payload["roughness"] = source.roughness if kind == "stack" else roughness
     if args.model == "transport":
         from .physics.transport import angular_error_estimate
         from .skin.parameters import skin_stack
 
-        stack = source if kind == "stack" else skin_stack(source, settings.wavelengths())
+        stack = source if kind == "stack" else skin_stack(source, settings.wavelengths(), roughness=roughness)
         payload["grid"]["angular_error_estimate"] = angular_error_estimate(stack, args.tolerance)
     _emit(payload, args.json, lambda: _profile_table(prof))
     return 0
@@ -256,12 +285,13 @@ def _cmd_presets(args) -> int:
         print(f"notice: {note}", file=sys.stderr)
     rows = []
     for p in lib.presets.values():
-        rgb = skin_total_rgb(p.skin, settings) if p.kind == "skin" else stack_total_rgb(p.stack, settings)
+        rgb = skin_total_rgb(p.skin, settings, roughness=p.roughness) if p.kind == "skin" \
+            else stack_total_rgb(p.stack, settings)
         row = {"name": p.name, "kind": p.kind, "label": p.label, "description": p.description,
                "rgb": [float(x) for x in rgb], "origin": p.origin, "source": p.source}
         if p.anchor:  # the measured colour it represents, and how far it is from it
             anchor = get_anchor(p.anchor)
-            lab = skin_lab(p.skin, anchor)
+            lab = skin_lab(p.skin, anchor, roughness=p.roughness)
             row.update(anchor=p.anchor, anchor_lab=list(anchor.lab), lab=[float(x) for x in lab],
                        ita=ita_degrees(lab[0], lab[2]), ita_class=ita_class(ita_degrees(lab[0], lab[2])),
                        delta_e_anchor=delta_e_lab(lab, anchor.lab))
@@ -296,8 +326,7 @@ def _add_bake(sub) -> None:
     p.add_argument("--footprint-mm", type=float, metavar="X", help="mm of skin per pixel of the shot: bake the "
                                                                      "cheapest setting within --budget-de there")
     p.add_argument("--budget-de", type=float, default=1.0, help="ΔE2000 budget of --footprint-mm (1.0)")
-    p.add_argument("--roughness", type=float, default=None, help="the skin surface's specular roughness, which sets "
-                                                                  "the light entering (the preset's, else 0.4)")
+    add_roughness_option(p)
     p.add_argument("--engine", default="both", help="cycles | eevee | both (default: one material right in each)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_bake)
@@ -318,13 +347,12 @@ def _cmd_bake(args) -> int:
             raise InputError("a footprint plan needs skin parameters, not a stack", where="--footprint-mm")
         if args.model:
             raise InputError("give --model or --footprint-mm (which chooses the model), not both", where="--model")
-        plan = plan_skin(source, (args.footprint_mm, args.footprint_mm), args.budget_de, settings)
+        plan = plan_skin(source, (args.footprint_mm, args.footprint_mm), args.budget_de, settings,
+                         roughness=surface_roughness(args, preset))
         model = plan["model"] if plan["model"] != "brdf" else "multipole"  # a bake writes lobes either way
         settings = ColourSettings(plan["spectral_step_nm"], settings.illuminant, settings.working_space)
     extra = {"profile_tolerance": plan["tolerance"]} if plan is not None and plan["tolerance"] else {}
-    roughness = args.roughness
-    if roughness is None:
-        roughness = float(preset.surface.get("roughness", 0.4)) if preset is not None else 0.4
+    roughness = surface_roughness(args, preset)  # a stack, too, is baked under the group's surface
     res = bake(source, kind, blender_version=args.blender_version, method=args.method, max_lobes=args.max_lobes,
                tolerance=args.tolerance, model=model, settings=settings, footprint_mm=args.footprint_mm,
                roughness=roughness, engine=args.engine, **extra)
@@ -396,9 +424,7 @@ def _cmd_render(args) -> int:
     if kind != "skin":
         raise InputError("render needs skin parameters or a skin preset", where="--preset")
     # run() validates the rest and creates --out only when every input is valid
-    roughness = args.roughness
-    if roughness is None:
-        roughness = float(preset.surface.get("roughness", 0.4)) if preset is not None else 0.4
+    roughness = surface_roughness(args, preset)
     metrics = run(params, preset.name if preset else None, args.out, models, args.resolution, args.samples,
                   args.seed, args.quality, args.scene, args.object, working_space_name(args.working_space),
                   roughness=roughness, bake_model=args.bake_model, edge=args.edge)
@@ -664,22 +690,24 @@ def _add_match(sub) -> None:
     p.add_argument("--model", default=BEST_MODEL, help=f"profile model of the totals ({BEST_MODEL})")
     p.add_argument("--max-delta-e", type=float, default=2.0, help="refuse a colour farther than this (ΔE2000) "
                                                                   "from every reachable skin (2)")
+    add_roughness_option(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_match)
 
 
 def _spectral_skin(args, what: str):
-    """(ColourSettings, SkinParameters) of a command that needs skin parameters and the spectral pipeline."""
+    """(ColourSettings, SkinParameters, surface roughness) of a command that needs skin parameters and the spectral
+    pipeline."""
     from .physics.models import get_model
 
     get_model(args.model)
     if args.rgb_shortcut:
         raise InputError(f"{what} needs the spectral pipeline", where="--rgb-shortcut")
     settings = colour_settings(args)
-    kind, base, _ = resolve_source(args)
+    kind, base, preset = resolve_source(args)
     if kind != "skin":
         raise InputError(f"{what} needs skin parameters, not a stack", where="--preset")
-    return settings, base
+    return settings, base, surface_roughness(args, preset)
 
 
 def _cmd_match(args) -> int:
@@ -689,21 +717,21 @@ def _cmd_match(args) -> int:
 
     if not (args.max_delta_e > 0):
         raise InputError(f"must be > 0, got {args.max_delta_e!r}", where="--max-delta-e")
-    settings, base = _spectral_skin(args, "matching")
+    settings, base, roughness = _spectral_skin(args, "matching")
     free = parse_free(args.free)
     if args.rgb is not None:
         rgb = parse_floats(args.rgb, "--rgb")
         if len(rgb) != 3:
             raise InputError(f"expected three numbers R,G,B, got {args.rgb!r}", where="--rgb")
-        result, rgb_out = match_rgb(rgb, base, settings, free, args.model, args.max_delta_e)
+        result, rgb_out = match_rgb(rgb, base, settings, free, args.model, args.max_delta_e, roughness=roughness)
         target = {"rgb": rgb}
     else:
         anchor = get_anchor(args.anchor)
-        result = match_anchor(anchor, base, free, args.model, args.max_delta_e)
-        rgb_out = skin_total_rgb(result.parameters, settings, model=args.model)
+        result = match_anchor(anchor, base, free, args.model, args.max_delta_e, roughness)
+        rgb_out = skin_total_rgb(result.parameters, settings, model=args.model, roughness=roughness)
         target = {"anchor": anchor.to_dict()}
     payload = result.to_dict(rgb_out) | {"target": target, "model": args.model,
-                                         "working_space": settings.working_space}
+                                         "working_space": settings.working_space, "roughness": roughness}
 
     def table() -> str:
         lines = [f"match: ΔE2000 {result.delta_e:.2f} after {result.iterations} iterations, {result.evaluations} "
@@ -730,6 +758,7 @@ def _add_maps(sub) -> None:
     p.add_argument("--model", default=BEST_MODEL, help=f"profile model of the table ({BEST_MODEL})")
     p.add_argument("--reach-delta-e", type=float, default=2.0,
                    help="a texel farther than this (ΔE2000) from every reachable skin is out of reach (2)")
+    add_roughness_option(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_maps)
 
@@ -737,8 +766,9 @@ def _add_maps(sub) -> None:
 def _cmd_maps(args) -> int:
     from .bake.texture_maps import albedo_to_maps
 
-    settings, base = _spectral_skin(args, "maps")
-    report = albedo_to_maps(args.albedo, args.out, base, settings, args.model, args.colorspace, args.reach_delta_e)
+    settings, base, roughness = _spectral_skin(args, "maps")
+    report = albedo_to_maps(args.albedo, args.out, base, settings, args.model, args.colorspace, args.reach_delta_e,
+                            roughness)
     report["preset"] = args.preset
 
     def table() -> str:

@@ -17,21 +17,25 @@ from ..addon.skin.match import DEFAULT_FREE
 from .background import Background, interactive
 
 
-def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str,
+def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str, roughness: float = 0.4,
               cancel: threading.Event | None = None):
-    """(MatchResult, RGB) from ``params`` as the starting point (pure Python: runs in the worker thread)."""
+    """(MatchResult, RGB) from ``params`` as the starting point, the skin under the material's surface ``roughness``
+    (pure Python: runs in the worker thread)."""
     from ..addon.skin.match import match_rgb
     from ..addon.skin.spectral_profile import ColourSettings
 
-    return match_rgb(tuple(rgb), params, ColourSettings(working_space=working_space), free, model, cancel=cancel)
+    return match_rgb(tuple(rgb), params, ColourSettings(working_space=working_space), free, model, cancel=cancel,
+                     roughness=roughness)
 
 
-def run_maps(params, model: str, albedo: str, out: str, working_space: str) -> dict:
-    """The albedo inversion for ``params`` (pure Python: runs in the worker thread)."""
+def run_maps(params, model: str, albedo: str, out: str, working_space: str, roughness: float = 0.4) -> dict:
+    """The albedo inversion for ``params`` under the material's surface ``roughness`` (pure Python: runs in the
+    worker thread)."""
     from ..addon.bake.texture_maps import albedo_to_maps
     from ..addon.skin.spectral_profile import ColourSettings
 
-    return albedo_to_maps(albedo, out, params, ColourSettings(working_space=working_space), model)
+    return albedo_to_maps(albedo, out, params, ColourSettings(working_space=working_space), model,
+                          roughness=roughness)
 
 
 def apply_parameters(material, params) -> None:
@@ -89,7 +93,7 @@ class MLS_OT_match_colour(Background, bpy.types.Operator):
         s = mat.multilayer_skin
         free = tuple(k for k, *_ in FREE_ITEMS if k in s.match_free) or DEFAULT_FREE
         self._material = mat.name
-        return s.to_params(), s.model, tuple(s.match_colour), free, working_space()
+        return s.to_params(), s.model, tuple(s.match_colour), free, working_space(), float(s.roughness)
 
     def execute(self, context):  # synchronous: scripts and the redo panel
         try:
@@ -138,7 +142,7 @@ class MLS_OT_albedo_maps(Background, bpy.types.Operator):
         s = mat.multilayer_skin
         self._material = mat.name
         return (s.to_params(), s.model, bpy.path.abspath(self.filepath), bpy.path.abspath(self.directory_out),
-                working_space())
+                working_space(), float(s.roughness))
 
     def invoke(self, context, event):
         if not self.filepath:  # choose the texture first; the file browser then calls execute

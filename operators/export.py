@@ -17,19 +17,21 @@ def profile_export(settings, path: str, fmt: str) -> dict:
     """Synchronous export of a material's settings (main thread)."""
     from ..addon.blender.material_bake import working_space
 
-    return write_profile(settings.to_params(), working_space(), path, fmt)
+    return write_profile(settings.to_params(), working_space(), path, fmt, float(settings.roughness))
 
 
-def write_profile(params, space: str, path: str, fmt: str) -> dict:
-    """Compute the profile and its Gaussian fit and write them (pure Python: runs in the worker thread)."""
+def write_profile(params, space: str, path: str, fmt: str, roughness: float = 0.4) -> dict:
+    """Compute the profile (the skin under a surface of GGX ``roughness``) and its Gaussian fit and write them (pure
+    Python: runs in the worker thread)."""
     from ..addon.bake.gaussians import fit_gaussians
     from ..addon.physics.models import BEST_MODEL
     from ..addon.skin.spectral_profile import ColourSettings, skin_profile
 
-    prof, _ = skin_profile(params, settings=ColourSettings(working_space=space), model=BEST_MODEL)
+    prof, _ = skin_profile(params, settings=ColourSettings(working_space=space), model=BEST_MODEL,
+                           roughness=roughness)
     fits = {ch: fit_gaussians(prof.r_mm, prof.R[c]) for c, ch in enumerate("RGB")}
     data = {"r_mm": prof.r_mm.tolist(), "R": {ch: prof.R[c].tolist() for c, ch in enumerate("RGB")},
-            "R_total": prof.R_total.tolist(), "model": BEST_MODEL, "working_space": space,
+            "R_total": prof.R_total.tolist(), "model": BEST_MODEL, "working_space": space, "roughness": roughness,
             "units": "R in 1/mm², per unit entering flux", "sum_of_gaussians": fits}
     with open(path, "w", newline="", encoding="utf-8") as f:
         if fmt == "CSV":

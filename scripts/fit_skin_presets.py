@@ -4,7 +4,8 @@
 
 Each preset keeps the shared physiology below (eumelanin share, carotene, dermal scattering, blood
 oxygenation, refractive index, anisotropy) and gets the melanin fraction, blood fraction and epidermis
-thickness whose colour, seen as its anchor was measured (illuminant, observer, specular mode), matches
+thickness whose colour, seen as its anchor was measured (illuminant, observer, specular mode) through the
+preset's own rough surface (``[surface] roughness``: it lets a few % more light out than a smooth one), matches
 the anchor's mean CIELAB (``multilayer-skin match --anchor``; default model). ``--write`` rewrites
 ``presets/fitzpatrick_*.toml``; without it the fit is printed only.
 """
@@ -34,7 +35,8 @@ BASE = SkinParameters(melanin=0.02, melanin_blend=0.7, hemoglobin=0.015, oxygena
                       eta=1.4, anisotropy=0.8, carotene_epidermis=0.5, dermis_scattering_500=4.6,
                       dermis_scattering_power=1.421)
 SOURCE = ("Fitted to a measurement: melanin fraction, dermal blood fraction and epidermis thickness are those whose "
-          "colour (default model, D65, the anchor's observer and specular mode) matches the anchor '{anchor}' "
+          "colour (default model, seen through the preset's rough surface, D65, the anchor's observer and specular "
+          "mode) matches the anchor '{anchor}' "
           "(ΔE2000 {de:.2f}): {label}; {anchor_source} Shared physiology: eumelanin share 0.7 (Alaluf et al. 2002 "
           "measured ~74 % eumelanin in every group), epidermal beta-carotene 0.5 umol/L (the order of in-vivo skin "
           "carotenoid levels, ~0.1-1 nmol/g), dermal scattering 4.6 (lambda/500 nm)^-1.421 /mm (Jacques 2013, skin), oxygenation 0.75, "
@@ -47,13 +49,13 @@ def main() -> int:
     args = ap.parse_args()
     for name, anchor_id in ANCHORS.items():
         anchor = get_anchor(anchor_id)
-        result = match_anchor(anchor, BASE, FREE)
+        preset = load_preset_file(BUILTIN_DIR / f"{name}.toml")
+        result = match_anchor(anchor, BASE, FREE, roughness=preset.roughness)  # seen through its own surface
         skin = result.parameters.replace(**{k: round(getattr(result.parameters, k), 5) for k in FREE})
-        de = delta_e_to_anchor(skin, anchor)  # as written (rounded to 5 decimals)
+        de = delta_e_to_anchor(skin, anchor, roughness=preset.roughness)  # as written (rounded to 5 decimals)
         print(f"{name:<16} {anchor_id:<32} ΔE2000 {de:.3f} ({result.evaluations} evaluations) "
               + ", ".join(f"{k} {getattr(skin, k):.4g}" for k in FREE))
         if args.write:
-            preset = load_preset_file(BUILTIN_DIR / f"{name}.toml")
             preset.skin = skin
             preset.anchor = anchor_id
             preset.source = SOURCE.format(anchor=anchor_id, de=de, label=anchor.label, anchor_source=anchor.source)

@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 import time
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -38,7 +39,9 @@ def test_register_bake_rebake_unregister(addon, tmp_path):
     with bpy.context.temp_override(material=mat):
         assert bpy.ops.multilayer_skin.preset_apply(name="fitzpatrick_ii") == {"FINISHED"}
         assert mat.multilayer_skin.preset == "fitzpatrick_ii"
-        assert mat.multilayer_skin.melanin == pytest.approx(0.01002, rel=1e-5)  # presets/fitzpatrick_ii.toml
+        with open(Path(__file__).parents[1] / "presets" / "fitzpatrick_ii.toml", "rb") as f:
+            want = tomllib.load(f)["skin"]["melanin"]  # the file's value, read without the add-on
+        assert mat.multilayer_skin.melanin == pytest.approx(want, rel=1e-5)
         t0 = time.perf_counter()
         assert bpy.ops.multilayer_skin.bake() == {"FINISHED"}
         bake_s = time.perf_counter() - t0

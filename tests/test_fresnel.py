@@ -127,3 +127,22 @@ def test_rough_surface_lets_out_what_a_smooth_one_reflects_totally():
         assert rough_internal_reflectance(1.4, 0.0, mu) == pytest.approx(float(fresnel_unpolarised(np.array([mu]), 1.4)[0]))
     rough = [rough_internal_reflectance(1.4, 0.4, mu) for mu in (0.6, 0.3, 0.1)]  # beyond the critical μ 0.714
     assert all(0.7 < r < 1.0 for r in rough)
+
+
+@pytest.mark.parametrize("roughness,tol", [(0.1, 3e-3), (0.4, 1e-3), (1.0, 1e-3)])
+def test_rough_exit_table_against_direct_values(roughness, tol):
+    """The tabulated rough face (what single scattering reads at thousands of cosines) against the direct integral
+    at cosines between its nodes (measured 2e-3 at 0.1, 6e-4 at 0.4, 4e-4 at 1.0 above μ = 0.02); the vectorised
+    integral equals the scalar one, and roughness 0 is the smooth Fresnel factor."""
+    from multilayer_skin.addon.physics.fresnel import (
+        fresnel_unpolarised,
+        rough_exit_reflectance,
+        rough_internal_reflectance,
+        rough_internal_reflectances,
+    )
+
+    mu = np.linspace(0.02, 1.0, 397)
+    direct = rough_internal_reflectances(1.4, roughness, mu)
+    assert np.max(np.abs(rough_exit_reflectance(mu, 1.4, roughness) - direct)) < tol
+    assert direct[100] == rough_internal_reflectance(1.4, roughness, float(mu[100]))
+    assert np.array_equal(rough_exit_reflectance(mu, 1.4, 0.0), fresnel_unpolarised(mu, 1.4))

@@ -126,8 +126,8 @@ def test_every_skin_preset_is_within_two_de2000_of_its_measured_anchor():
         assert p.anchor, f"{p.name} names no measured anchor"
         anchor = get_anchor(p.anchor)
         assert p.anchor in p.source
-        assert delta_e_to_anchor(p.skin, anchor) <= 2.0, p.name
-        L, _, b = skin_lab(p.skin, anchor)
+        assert delta_e_to_anchor(p.skin, anchor, roughness=p.roughness) <= 2.0, p.name  # under its own surface
+        L, _, b = skin_lab(p.skin, anchor, roughness=p.roughness)
         classes.add(ita_class(ita_degrees(L, b)))
     assert {"very light", "dark"} <= classes and len(classes) == 6  # very light to dark, every class
 
@@ -168,7 +168,7 @@ def test_parse_free_names_the_field():
 def test_cli_match_contract():
     base = load_library(user_directory="/nonexistent-user-dir").get("fitzpatrick_iii").skin
     truth = base.replace(melanin=0.025, hemoglobin=0.015, epidermis_mm=0.15)
-    rgb = skin_total_rgb(truth)
+    rgb = skin_total_rgb(truth, roughness=0.4)  # under the preset's surface, as the CLI matches it
     res = cli("match", "--rgb", ",".join(f"{x:.6f}" for x in rgb), "--preset", "fitzpatrick_iii", "--json")
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
@@ -209,8 +209,8 @@ def test_maps_recover_the_parameters_of_a_synthetic_texture(tmp_path):
     base = load_library(user_directory="/nonexistent-user-dir").get("fitzpatrick_iii").skin
     m_true = np.array([[0.2, 0.5, 0.8], [0.35, 0.65, 0.9]])
     h_true = np.array([[0.3, 0.5, 0.7], [0.8, 0.15, 0.45]])
-    rgb = np.array([[skin_total_rgb(params_at(base, m, h)) for m, h in zip(mr, hr)]
-                    for mr, hr in zip(m_true, h_true)])  # the forward model, texel by texel
+    rgb = np.array([[skin_total_rgb(params_at(base, m, h), roughness=0.4) for m, h in zip(mr, hr)]
+                    for mr, hr in zip(m_true, h_true)])  # the forward model under the preset's surface, per texel
     _write(tmp_path / "albedo.exr", rgb, "float")
     res = cli("maps", "--albedo", str(tmp_path / "albedo.exr"), "--out", str(tmp_path / "maps"), "--preset",
               "fitzpatrick_iii", "--json")
@@ -226,7 +226,8 @@ def test_maps_of_an_srgb_texture_and_bad_input(tmp_path):
     from multilayer_skin.addon.bake.texture_maps import srgb_to_linear
 
     rng = np.random.default_rng(3)
-    skin = skin_total_rgb(load_library(user_directory="/nonexistent-user-dir").get("fitzpatrick_ii").skin)
+    preset = load_library(user_directory="/nonexistent-user-dir").get("fitzpatrick_ii")
+    skin = skin_total_rgb(preset.skin, roughness=preset.roughness)
     encoded = 1.055 * skin ** (1 / 2.4) - 0.055  # IEC 61966-2-1 encoding, written out
     srgb = np.clip(encoded + rng.normal(0, 0.004, (8, 8, 3)), 0, 1)
     srgb[0, 0] = (0.1, 0.9, 0.1)  # green: no skin

@@ -1,6 +1,8 @@
 """The transport model (discrete ordinates per spatial frequency): published values, second methods, the Monte Carlo."""
 
 import math
+import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ from multilayer_skin.addon.errors import InputError
 from multilayer_skin.addon.physics import transport as tr
 from multilayer_skin.addon.physics.adding_doubling import stack_totals
 from multilayer_skin.addon.physics.beam_diffusion import single_scattering
+from multilayer_skin.addon.physics.fresnel import rough_dielectric_reflectance, rough_internal_reflectances
 from multilayer_skin.addon.physics.layers import Layer, Stack
 from multilayer_skin.addon.physics.montecarlo import simulate_stack
 from multilayer_skin.addon.physics.models import BEST_MODEL, usable_model
@@ -426,16 +429,77 @@ def test_totals_sweep_against_adding_doubling():
 
 
 def test_a_rough_surface_lets_more_light_out():
-    """The rough-exit study (:func:`transport.rough_surface_totals`): smooth at roughness 0, energy kept by a
-    conservative half-space under a rough face (within 1e-3), and fitzpatrick_iii's three reference bands 2–5 %
-    brighter at roughness 0.4 (+2.4/+3.4/+4.0 %; Cycles' flat-slab renders, rough Glass against smooth Glass:
-    +1.1/+2.0/+4.0 %, README)."""
+    """A rough top face (``Stack.roughness``): smooth at roughness 0, energy kept by a conservative half-space under
+    a rough face (within 1e-3), and fitzpatrick_iii's three reference bands 2–5 % brighter at roughness 0.4
+    (+2.4/+3.4/+4.0 %; Cycles' flat-slab renders, rough Glass against smooth Glass: +1.1/+2.0/+4.0 %, README)."""
     stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (615.0, 566.0, 449.0))
     smooth, _ = tr.rough_surface_totals(stack, 0.0)
     assert np.allclose(smooth, compute_profile(stack, [0.0], model="transport").R_total, rtol=1e-12)
     rough, _ = tr.rough_surface_totals(stack, 0.4)
     assert np.all((rough / smooth > 1.01) & (rough / smooth < 1.06))
+    assert np.allclose(rough, compute_profile(replace(stack, roughness=0.4), [0.0], model="transport").R_total,
+                       rtol=1e-12)  # the profile's totals are the rough face's
     conservative = _one(1.0, 0.8, math.inf, 1.4)
     assert tr.rough_surface_totals(conservative, 0.4)[0][0] == pytest.approx(1.0, abs=1e-3)
     with pytest.raises(InputError, match="roughness"):
         tr.rough_surface_totals(stack, 1.5)
+
+
+@pytest.mark.parametrize("roughness", [float("nan"), -0.1, 1.5, True, "0.4"])
+def test_a_stack_refuses_a_roughness_outside_0_1(roughness):
+    with pytest.raises(InputError, match="roughness"):
+        replace(_one(0.9, 0.8, math.inf, 1.4), roughness=roughness)
+
+
+def test_the_rough_face_against_the_monte_carlo():
+    """Transport under a rough face (GGX 0.4, η 1.4: each direction reflected back into its mirror direction with
+    the rough internal reflectance) against the project's Monte Carlo, whose photons meet sampled microfacets
+    (visible normals, the reflected light spread over directions): the total and what the rough face adds to the
+    smooth one's, and R(r) where the Monte Carlo resolves it. Measured: totals 0.4984 vs 0.4978 ± 0.0005, the
+    increase +0.0116 vs +0.0110; R(r) within 3 % from 0.1 to 2 mm."""
+    half = Stack((Layer.create([0.05], sigma_s=[2.0], g=[0.0], thickness_mm=math.inf, eta=1.4),), 1.0, 1.4)
+    r = np.geomspace(0.05, 5.0, 24)
+    mc, tp = {}, {}
+    for rough in (0.0, 0.4):
+        st = replace(half, roughness=rough)
+        mc[rough] = simulate_stack(st, 400_000, r, seed=5)
+        tp[rough] = compute_profile(st, r, model="transport")
+    ref, prof = mc[0.4], tp[0.4]
+    assert ref.R_specular == pytest.approx(rough_dielectric_reflectance(1.4, 0.4), rel=1e-12)
+    assert prof.R_total[0] == pytest.approx(ref.R_total[0], abs=3 * ref.R_total_se[0] + 1e-3)
+    gain_mc = ref.R_total[0] - mc[0.0].R_total[0]
+    gain_tp = prof.R_total[0] - tp[0.0].R_total[0]
+    assert 0.005 < gain_tp < 0.02 and gain_tp == pytest.approx(gain_mc, abs=2e-3)
+    sel = (r >= 0.1) & (r <= 2.0)
+    rel = np.abs(prof.R[0, sel] / ref.R[0, sel] - 1)
+    assert np.all(rel < 0.05 + 3 * ref.R_se[0, sel] / ref.R[0, sel]), rel
+
+
+def test_rough_single_scattering_against_direct_quadrature():
+    """The exact once-scattered R(r) under a rough face, which lets light out above the smooth face's critical
+    depth too: against scipy's adaptive quadrature over depth of the same integrand (measured 2e-5)."""
+    from scipy.integrate import quad
+
+    sa, ss, g, eta, d = 0.5, 20.0, 0.8, 1.4, 0.1
+    for r in (0.001, 0.01, 0.05, 0.2):
+        def f(t, r=r):
+            dist = math.hypot(r, t)
+            c = t / dist
+            den = 1 + g * g + 2 * g * c
+            trans = 1 - rough_internal_reflectances(eta, 0.4, np.array([max(c, 1e-6)]))[0]
+            return ss * math.exp(-(sa + ss) * (t + dist)) * (1 - g * g) / (4 * math.pi * den**1.5) * trans * c / dist**2
+        t_c = r * math.sqrt(eta * eta - 1)
+        with warnings.catch_warnings():  # quad's round-off notice at its 1.5e-8 default: far below the test's 1e-3
+            warnings.simplefilter("ignore")
+            want, _ = quad(f, 0, d, limit=400, points=[t_c] if t_c < d else None)
+        got = single_scattering(sa, ss, g, eta, d, np.array([r]), roughness=0.4)[0]
+        assert got == pytest.approx(want, rel=1e-3), r
+    smooth = single_scattering(sa, ss, g, eta, d, np.array([0.2]))[0]
+    assert smooth == 0.0  # beyond the critical depth of a 0.1 mm layer: nothing leaves a smooth face
+
+
+def test_models_without_a_rough_face_say_so():
+    st = replace(_one(0.9, 0.8, math.inf, 1.4), roughness=0.4)
+    prof = compute_profile(st, [0.1, 1.0], model="multipole")
+    assert any("roughness 0.4 ignored" in w for w in prof.warnings)
+    assert not any("ignored" in w for w in compute_profile(st, [0.1, 1.0], model="transport").warnings)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -108,19 +108,22 @@ class BakeResult:
 
 
 def rgb_target(source, kind: str, model: str = BEST_MODEL, settings: ColourSettings | None = None,
-               combine: str = "aware", profile_tolerance: float = DEFAULT_TOLERANCE) -> tuple[Profile, list[str]]:
+               combine: str = "aware", profile_tolerance: float = DEFAULT_TOLERANCE,
+               roughness: float | None = None) -> tuple[Profile, list[str]]:
     """The RGB target profile on a fine radial grid (:data:`FINE_RADII` default radii: one solve), plus notes about
-    model fallbacks."""
+    model fallbacks. ``roughness``: the surface the light leaves through (a stack's own where None)."""
     notes = []
     settings = settings or ColourSettings()
     if kind == "stack":
+        if roughness is not None:
+            source = replace(source, roughness=roughness)
         model, note = usable_model(source, model)
         if note:
             notes.append(note)
 
     if kind == "skin":
         return skin_profile(source, settings=settings, model=model, combine=combine, tolerance=profile_tolerance,
-                            n_radii=FINE_RADII)[0], notes
+                            n_radii=FINE_RADII, roughness=roughness or 0.0)[0], notes
     if source.wavelengths_nm is None and source.n_channels != 3:
         raise InputError(f"baking needs 3 channels (R, G, B) or wavelengths_nm, got {source.n_channels}",
                          where="--stack")
@@ -220,7 +223,8 @@ def bake(source, kind: str, *, blender_version: str = "5.0", method: str | None 
         raise InputError(f"must be in 0–1, got {roughness!r}", where="--roughness")
     if engine not in ENGINES:
         raise InputError(f"unknown engine {engine!r}; choose from {', '.join(ENGINES)}", where="--engine")
-    target, warnings = rgb_target(source, kind, model, settings, profile_tolerance=profile_tolerance)
+    target, warnings = rgb_target(source, kind, model, settings, profile_tolerance=profile_tolerance,
+                                  roughness=float(roughness))
     totals = target.R_total
     if np.any(totals <= 0):
         raise InputError("the target reflects no light in some channel; nothing to bake", where="bake")

@@ -67,6 +67,7 @@ def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int
 def _bake_like(params: SkinParameters, base: BakeResult, **bake_kw) -> BakeResult:
     """Bake with the same engines, method and number of lobes as ``base``."""
     n = max(len(base.lobes), 1)
+    bake_kw.setdefault("roughness", float(base.surface.get("roughness", 0.4)))
     return bake(params, "skin", method=_method(base), max_lobes=n, min_lobes=n, tolerance=1.0, engine=base.engine,
                 **bake_kw)
 

@@ -63,14 +63,15 @@ def params_at(base: SkinParameters, m: float, h: float, span: float = DEFAULT_SP
 
 
 def skin_table(base: SkinParameters, settings: ColourSettings | None = None, model: str = BEST_MODEL,
-               span: float = DEFAULT_SPAN, points: int = TABLE_POINTS) -> SkinTable:
-    """Tabulate the skin's RGB total reflectance over both map values."""
+               span: float = DEFAULT_SPAN, points: int = TABLE_POINTS, roughness: float = 0.0) -> SkinTable:
+    """Tabulate the skin's RGB total reflectance (under a surface of GGX ``roughness``) over both map values."""
     if base.melanin <= 0 or base.hemoglobin <= 0:
         raise InputError("the maps scale the preset's melanin and hemoglobin, which must be > 0", where="--preset")
     settings = settings or ColourSettings()
     t0 = time.perf_counter()
     xs = np.linspace(0.0, 1.0, points)
-    rgb = np.array([[skin_total_rgb(params_at(base, m, h, span), settings, model=model) for h in xs] for m in xs])
+    rgb = np.array([[skin_total_rgb(params_at(base, m, h, span), settings, model=model, roughness=roughness)
+                     for h in xs] for m in xs])
     return SkinTable(base, span, xs, rgb, settings, model, time.perf_counter() - t0)
 
 
@@ -199,14 +200,15 @@ def write_map(path: Path, values: np.ndarray) -> None:
 
 def albedo_to_maps(albedo: str | Path, out: str | Path, base: SkinParameters, settings: ColourSettings | None = None,
                    model: str = BEST_MODEL, colorspace: str = "auto",
-                   reach_delta_e: float = DEFAULT_REACH_DELTA_E) -> dict:
-    """Read ``albedo``, invert it, write ``melanin.exr`` and ``hemoglobin.exr`` into ``out``; the report."""
+                   reach_delta_e: float = DEFAULT_REACH_DELTA_E, roughness: float = 0.0) -> dict:
+    """Read ``albedo``, invert it, write ``melanin.exr`` and ``hemoglobin.exr`` into ``out``; the report.
+    ``roughness``: the skin surface's (the albedo is the skin's total reflectance under it)."""
     if not (reach_delta_e > 0 and math.isfinite(reach_delta_e)):
         raise InputError(f"must be a finite number > 0, got {reach_delta_e!r}", where="--reach-delta-e")
     t0 = time.perf_counter()
     rgb, linear = read_albedo(albedo, colorspace)
     d = check_output_dir(out, where=f"--out {out}")
-    table = skin_table(base, settings, model)
+    table = skin_table(base, settings, model, roughness=roughness)
     texel_space = None if linear else "Linear Rec.709"  # sRGB files carry Rec.709 primaries
     result = invert_texels(rgb, table, texel_space, reach_delta_e, srgb_encoded=not linear)
     paths = {"melanin_map": d / "melanin.exr", "hemoglobin_map": d / "hemoglobin.exr"}

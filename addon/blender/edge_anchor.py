@@ -29,12 +29,13 @@ DARK_LIT = 0.15
 MC_RADII = np.concatenate([[0.0], np.geomspace(0.002, 60.0, 180)])
 
 
-def rgb_stack(params, wavelengths_nm) -> Stack:
-    """The skin at three wavelengths as an R, G, B stack (air above), so a bake reads the channels as they are."""
+def rgb_stack(params, wavelengths_nm, roughness: float = 0.0) -> Stack:
+    """The skin at three wavelengths as an R, G, B stack (air above, a surface of GGX ``roughness``), so a bake reads
+    the channels as they are."""
     from ..skin.parameters import skin_stack
 
     st = skin_stack(params, wavelengths_nm)
-    return Stack(st.layers, st.outside_eta, st.below_eta, channels=("R", "G", "B"))
+    return Stack(st.layers, st.outside_eta, st.below_eta, channels=("R", "G", "B"), roughness=roughness)
 
 
 def pixel_average(x_mm: np.ndarray, fn, pixel_mm: float, sub: int = 5) -> np.ndarray:
@@ -67,7 +68,7 @@ def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, 
     from .cycles_harness import render_edge, specular_twin_material
 
     t0 = time.time()
-    stack = rgb_stack(params, wavelengths_nm)
+    stack = rgb_stack(params, wavelengths_nm, roughness)  # the Monte Carlo's light leaves through the rough face
     pixel = 2.0 * half_width_mm / columns
     x = -half_width_mm + (np.arange(columns) + 0.5) * pixel
     mc = monte_carlo_edge(stack, x, pixel, photons, seed + 11)

@@ -467,7 +467,7 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
     settings = ColourSettings(working_space=working_space)
     lam = settings.wavelengths()
     # air above a dielectric skin surface for every model, like the path-traced reference
-    spectral = skin_stack(params, lam)
+    spectral = skin_stack(params, lam, roughness=roughness)  # the light leaves through the rough surface
     bake_model = bake_model or BEST_MODEL
     r_lam = total_reflectance(spectral, bake_model)
     rgb_total = weights_for(lam, settings) @ r_lam

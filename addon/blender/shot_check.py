@@ -93,7 +93,7 @@ def check_distances(params: SkinParameters, resolution=(96, 64), samples: int = 
         runs = [("chosen", plan["model"]), ("best", BEST_MODEL)] + ([("brdf", "brdf")] if plan["model"] != "brdf" else [])
         for label, model in runs:
             if model == "brdf":
-                mat = S.diffuse_material("BRDF", skin_total_rgb(params, settings), 0.4)
+                mat = S.diffuse_material("BRDF", skin_total_rgb(params, settings, roughness=0.4), 0.4)
             else:
                 if model not in baked:
                     baked[model] = bake(params, "skin", max_lobes=1, model=model, settings=settings).to_json()

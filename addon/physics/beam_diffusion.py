@@ -56,7 +56,7 @@ from functools import lru_cache
 import numpy as np
 
 from .blas import one_blas_thread
-from .fresnel import fresnel_unpolarised
+from .fresnel import fresnel_unpolarised, rough_exit_reflectance
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -349,7 +349,8 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                      r_mm: np.ndarray, n: int = 48, sigma_t: float | None = None) -> np.ndarray:
+                      r_mm: np.ndarray, n: int = 48, sigma_t: float | None = None, roughness: float = 0.0
+                      ) -> np.ndarray:
     """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux (0 at r ≤ 0).
 
     The beam enters at normal incidence, scatters once at depth t ≤ d
@@ -362,7 +363,9 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     Gauss–Legendre nodes in s up to min(d, t_c + 20/σt). (Exponential depth sampling, as in pbrt-v3's
     ``BeamDiffusionSS``, missed the peak: 128 samples were > 1 % low below r σt = 0.03, −94 % at 10⁻⁴.)
     ``sigma_t`` replaces the attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS correction,
-    Nakajima & Tanaka 1988); the source stays σs·p.
+    Nakajima & Tanaka 1988); the source stays σs·p. ``roughness`` > 0: a rough (GGX) top face, whose internal
+    reflectance (:func:`.fresnel.rough_exit_reflectance`) lets part of the light above t_c out too: the depths
+    0…t_c get ``n`` nodes of their own.
     """
     r_all = np.asarray(r_mm, dtype=float)
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
@@ -373,16 +376,24 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     r = r_all[near][:, None]
     t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
     t_hi = np.minimum(thickness_mm, t_c + 20.0 / st)
-    s_lo, s_hi = np.arcsinh(t_c / r), np.arcsinh(t_hi / r)
+    s_c, s_hi = np.arcsinh(t_c / r), np.arcsinh(t_hi / r)
     x, w = _gauss_legendre(n)
-    s = s_lo + 0.5 * (s_hi - s_lo) * (x + 1.0)
-    t, dist, cos_o = r * np.sinh(s), r * np.cosh(s), np.tanh(s)
-    # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
-    denom = 1 + g * g + 2 * g * cos_o
-    phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
-    trans = 1.0 - fresnel_unpolarised(cos_o, eta)
-    f = sigma_s * np.exp(-st * (t + dist)) / dist * phase * trans * cos_o
-    out[near] = np.where(s_hi > s_lo, 0.5 * (s_hi - s_lo) * (f @ w)[:, None], 0.0)[:, 0]
+
+    def part(s_lo: np.ndarray, s_up: np.ndarray) -> np.ndarray:
+        s = s_lo + 0.5 * (s_up - s_lo) * (x + 1.0)
+        t, dist, cos_o = r * np.sinh(s), r * np.cosh(s), np.tanh(s)
+        # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
+        denom = 1 + g * g + 2 * g * cos_o
+        phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
+        trans = 1.0 - (rough_exit_reflectance(cos_o, eta, roughness) if roughness > 0
+                       else fresnel_unpolarised(cos_o, eta))
+        f = sigma_s * np.exp(-st * (t + dist)) / dist * phase * trans * cos_o
+        return np.where(s_up > s_lo, 0.5 * (s_up - s_lo) * (f @ w)[:, None], 0.0)[:, 0]
+
+    total = part(s_c, s_hi)
+    if roughness > 0 and eta > 1.0:
+        total = total + part(np.zeros_like(s_c), np.minimum(s_c, np.arcsinh(min(thickness_mm, 20.0 / st) / r)))
+    out[near] = total
     return out
 
 
@@ -394,7 +405,7 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=4096)
 def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                            sigma_t: float | None = None) -> float:
+                            sigma_t: float | None = None, roughness: float = 0.0) -> float:
     """∫ R_ss(r) 2πr dr by Gauss–Legendre in ln r over 1e-6…60 mean free paths (dimensionless)."""
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     if st <= 0 or sigma_s <= 0:
@@ -403,5 +414,5 @@ def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float
     lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
     ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
     r = np.exp(ln_r)
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t)
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
     return float(np.sum(f * 2 * np.pi * r * r * wq) * 0.5 * (hi - lo))

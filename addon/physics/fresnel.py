@@ -11,6 +11,7 @@ References
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -113,20 +114,23 @@ def rough_internal_reflectance(eta: float, roughness: float, mu: float, n: int =
     return r / (r + t) if r + t > 0 else 1.0
 
 
-def _rough_split(eta: float, roughness: float, mu: float, n: int, inside: bool) -> tuple[float, float]:
-    """(E_r, E_t) of the GGX dielectric for a beam at cos θ = ``mu`` from outside or from inside."""
-    eta, roughness, mu = float(eta), float(roughness), float(mu)
+def _rough_split(eta: float, roughness: float, mu, n: int, inside: bool):
+    """(E_r, E_t) of the GGX dielectric for a beam at cos θ = ``mu`` from outside or from inside; ``mu`` a float
+    (floats returned) or an array (arrays of its shape, evaluated in one pass)."""
+    eta, roughness = float(eta), float(roughness)
+    scalar = np.ndim(mu) == 0
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
     if not (np.isfinite(eta) and eta > 0):
         raise ValueError(f"relative index must be finite and > 0, got {eta!r}")
     if not 0.0 <= roughness <= 1.0:
         raise ValueError(f"roughness must be in [0, 1], got {roughness!r}")
-    if not 0.0 < mu <= 1.0:
-        raise ValueError(f"mu must be in (0, 1], got {mu!r}")
+    if not np.all((mu > 0.0) & (mu <= 1.0)):
+        raise ValueError(f"mu must be in (0, 1], got {mu.tolist() if mu.size > 1 else float(mu[0])!r}")
     fresnel = fresnel_unpolarised if inside else fresnel_outside
     alpha = roughness**2
     if alpha < 1e-4:
-        f = float(fresnel(np.array([mu]), eta)[0])
-        return f, 1.0 - f
+        f = fresnel(mu, eta)
+        return (float(f[0]), 1.0 - float(f[0])) if scalar else (f, 1.0 - f)
     a2 = alpha * alpha
     # D is concentrated near the normal for small α: integrate in t ∈ (0, 1) with tan²θ_h = α² t / (1 − t)
     t, wt = np.polynomial.legendre.leggauss(n)
@@ -135,31 +139,73 @@ def _rough_split(eta: float, roughness: float, mu: float, n: int, inside: bool) 
     cos_h = 1.0 / np.sqrt(1.0 + tan2)
     d_cos = 0.5 * a2 / ((1.0 - t) ** 2) * cos_h**3  # |d cos θ_h / dt|; dω_h = |d cos θ_h| dφ_h
     D = 1.0 / (np.pi * a2 * cos_h**4 * (1.0 + tan2 / a2) ** 2)
-    p, wp = np.polynomial.legendre.leggauss(n)
-    phi, wp = np.pi * (p + 1.0), np.pi * wp
-    sin_o = np.sqrt(max(0.0, 1.0 - mu * mu))
-    o = np.array([sin_o, 0.0, mu])
+    p, wp = np.polynomial.legendre.leggauss(max(n // 2, 1))  # φ_h on [0, π]: the integrand is even in φ_h
+    phi, wp = 0.5 * np.pi * (p + 1.0), np.pi * wp
     sin_h = np.sqrt(np.maximum(0.0, 1.0 - cos_h**2))
-    h = np.stack([sin_h[:, None] * np.cos(phi)[None, :], sin_h[:, None] * np.sin(phi)[None, :],
-                  np.broadcast_to(cos_h[:, None], (n, n))], axis=-1)
-    oh = h @ o
-    i_z = 2.0 * oh * h[..., 2] - o[2]
+    hx = sin_h[:, None] * np.cos(phi)[None, :]
+    hz = np.broadcast_to(cos_h[:, None], hx.shape)
+    m = mu[:, None, None]  # o = (sin θ_o, 0, μ), one per leading index
+    oh = np.sqrt(np.maximum(0.0, 1.0 - m * m)) * hx[None] + m * hz[None]
+    i_z = 2.0 * oh * hz[None] - m
 
     def lam(cos_t):
         c = np.clip(np.abs(cos_t), 1e-12, 1.0)
         return 0.5 * (-1.0 + np.sqrt(1.0 + a2 * (1.0 - c * c) / (c * c)))
 
     F = fresnel(np.clip(oh, 0.0, 1.0).ravel(), eta).reshape(oh.shape)
-    measure = (wt * d_cos)[:, None] * wp[None, :]
+    measure = ((wt * d_cos)[:, None] * wp[None, :])[None]
     ok = (oh > 0) & (i_z > 0)
-    e_r = np.where(ok, D[:, None] * F * oh / mu / (1.0 + lam(mu) + lam(i_z)), 0.0)
+    Dm = D[None, :, None]
+    e_r = np.where(ok, Dm * F * oh / m / (1.0 + lam(m) + lam(i_z)), 0.0)
     # refraction at each facet: relative index from o's side to the other (η inside, 1/η from outside)
     rel = eta if inside else 1.0 / eta
     k = 1.0 - rel * rel * (1.0 - np.clip(oh, 0.0, 1.0) ** 2)
-    t_z = -rel * o[2] + (rel * oh - np.sqrt(np.maximum(k, 0.0))) * h[..., 2]
+    t_z = -rel * m + (rel * oh - np.sqrt(np.maximum(k, 0.0))) * hz[None]
     through = (oh > 0) & (k > 0) & (t_z < 0)
-    e_t = np.where(through, D[:, None] * (1.0 - F) * oh / mu / (1.0 + lam(mu) + lam(t_z)), 0.0)
-    return float(np.sum(e_r * measure)), float(np.sum(e_t * measure))
+    e_t = np.where(through, Dm * (1.0 - F) * oh / m / (1.0 + lam(m) + lam(t_z)), 0.0)
+    r, tr = np.sum(e_r * measure, axis=(1, 2)), np.sum(e_t * measure, axis=(1, 2))
+    return (float(r[0]), float(tr[0])) if scalar else (r, tr)
+
+
+def rough_internal_reflectances(eta: float, roughness: float, mu: np.ndarray, n: int = 96) -> np.ndarray:
+    """:func:`rough_internal_reflectance` at every cosine of ``mu`` (one vectorised pass)."""
+    r, t = _rough_split(eta, roughness, np.asarray(mu, dtype=float), n, inside=True)
+    total = r + t
+    return np.divide(r, total, out=np.ones_like(r), where=total > 0)
+
+
+#: Cosines on which :func:`rough_exit_table` tabulates the rough face: uniform on (0, 1] plus a cluster within
+#: ±0.15 of the critical cosine, where the reflectance falls from nearly 1 to its near-normal value.
+EXIT_TABLE_UNIFORM, EXIT_TABLE_CLUSTER = 129, 97
+
+
+@lru_cache(maxsize=16)
+def rough_exit_table(eta: float, roughness: float) -> tuple[np.ndarray, np.ndarray]:
+    """(μ nodes, internal reflectance there) of the rough top face (η = n_inside / n_outside), for interpolation
+    (monotone cubic in μ, :func:`rough_exit_reflectance`)."""
+    mu = np.linspace(0.0, 1.0, EXIT_TABLE_UNIFORM)[1:]
+    if eta > 1.0:
+        mu_c = math.sqrt(1.0 - 1.0 / (eta * eta))
+        mu = np.concatenate([mu, np.linspace(max(mu_c - 0.15, 1e-3), min(mu_c + 0.15, 1.0), EXIT_TABLE_CLUSTER),
+                             [mu_c]])
+    mu = np.unique(np.concatenate([[1e-4], mu]))
+    return mu, rough_internal_reflectances(eta, roughness, mu)
+
+
+def rough_exit_reflectance(cos_i: np.ndarray, eta: float, roughness: float) -> np.ndarray:
+    """Internal reflectance of the top face at the cosines ``cos_i`` (> 0): the smooth Fresnel value
+    (:func:`fresnel_unpolarised`) at roughness 0, else :func:`rough_exit_table` interpolated."""
+    cos_i = np.asarray(cos_i, dtype=float)
+    if roughness <= 0.0:
+        return fresnel_unpolarised(cos_i, eta)
+    return _exit_interpolant(float(eta), float(roughness))(np.clip(cos_i, 1e-4, 1.0))
+
+
+@lru_cache(maxsize=16)
+def _exit_interpolant(eta: float, roughness: float):
+    from scipy.interpolate import PchipInterpolator
+
+    return PchipInterpolator(*rough_exit_table(eta, roughness))
 
 
 def fresnel_outside(cos_i: np.ndarray, eta: float) -> np.ndarray:

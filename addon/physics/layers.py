@@ -191,10 +191,17 @@ class Stack:
     below_eta: float = 1.0
     channels: tuple[str, ...] = ()
     wavelengths_nm: tuple[float, ...] | None = None
+    #: GGX roughness of the top face (Blender's Roughness, α = roughness²): 0 a smooth face. Light leaving the
+    #: layers meets it from inside (:func:`.fresnel.rough_internal_reflectance`); the beam enters along the normal.
+    roughness: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.layers:
             raise InputError("a stack needs at least one layer")
+        r = self.roughness
+        if isinstance(r, bool) or not (isinstance(r, (int, float)) and math.isfinite(r) and 0.0 <= r <= 1.0):
+            raise InputError(f"must be a number in 0–1, got {r!r}", where="roughness")
+        object.__setattr__(self, "roughness", float(r))
         c = self.layers[0].channels
         for i, layer in enumerate(self.layers):
             if layer.channels != c:

@@ -42,6 +42,7 @@ class Supports:
     denser_than_outside: bool = False  # needs η ≥ the medium above (iadpython does not converge below 1)
     one_semi_infinite_layer: bool = False  # describes one semi-infinite layer only (the dipole)
     anisotropy: bool = False  # uses the phase function's g (else only σs′ = σs (1 − g))
+    rough_surface: bool = False  # a rough top face (Stack.roughness) changes what leaves it
 
 
 class ProfileModel:
@@ -87,6 +88,9 @@ class ProfileModel:
 
     def notes(self, stack: Stack, tolerance: float) -> list[str]:
         """Warnings about this model's accuracy on ``stack`` at ``tolerance`` that the profile should carry."""
+        if stack.roughness > 0 and not self.supports.rough_surface:
+            return [f"the {self.name} model treats the top face as smooth (roughness {stack.roughness:g} ignored: "
+                    "a rough face lets a few % more light out; --model transport models it)"]
         return []
 
     def grid_info(self, stack: Stack, tolerance: float) -> dict:
@@ -220,7 +224,7 @@ class Transport(ProfileModel):
     name = "transport"
     summary = ("radiative transfer per spatial frequency (discrete ordinates: eigenmodes per layer, adding), "
                "single scattering exact")
-    supports = Supports(one_index=True, anisotropy=True)
+    supports = Supports(one_index=True, anisotropy=True, rough_surface=True)
     fallback = "pbd"
     surface_sources = True
 

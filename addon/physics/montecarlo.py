@@ -2,7 +2,8 @@
 
 Pencil beam at normal incidence on the top face; per layer σa, σs, g
 (Henyey–Greenstein), thickness, index; Fresnel reflection/refraction chosen
-stochastically at every interface, internal ones included; implicit capture
+stochastically at every interface, internal ones included, and a rough (GGX
+microfacet) top face where the stack has a roughness; implicit capture
 with Russian roulette. Specular reflection at entry is reported separately and
 profiles are normalised **per unit flux entering** the top face, like the
 diffusion profiles. Radial bins are scored with independent batches so each
@@ -70,8 +71,64 @@ def _build():
         sam = sin_i * cos_t - cos_i * sin_t  # sin(i − t)
         return 0.5 * sam * sam * (cam * cam + cap * cap) / (sap * sap * cam * cam), cos_t
 
+    @numba.njit(cache=True)
+    def smith_lambda(c, alpha):
+        """GGX Smith Λ of a direction at cosine c to the normal."""
+        c2 = max(c * c, 1e-24)
+        return 0.5 * (-1.0 + math.sqrt(1.0 + alpha * alpha * (1.0 - c2) / c2))
+
+    @numba.njit(cache=True)
+    def rough_top(ux, uy, uz, n_i, n_t, alpha):
+        """A photon inside (uz < 0) meets the rough top face (GGX α, microfacet normals from the distribution of
+        visible normals, Heitz 2018): reflected or refracted at one facet by its Fresnel factor, the outcome kept
+        with probability G₂/G₁ (height-correlated Smith), else drawn again — what the surface does with the light
+        it does not lose to shadowing. Returns (ux, uy, uz, escaped)."""
+        ox, oy, oz = -ux, -uy, -uz  # towards the medium (+z)
+        lam_o = smith_lambda(oz, alpha)
+        for _ in range(256):
+            vx, vy, vz = alpha * ox, alpha * oy, oz
+            inv = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
+            vx, vy, vz = vx * inv, vy * inv, vz * inv
+            lensq = vx * vx + vy * vy
+            if lensq > 0.0:
+                il = 1.0 / math.sqrt(lensq)
+                t1x, t1y, t1z = -vy * il, vx * il, 0.0
+            else:
+                t1x, t1y, t1z = 1.0, 0.0, 0.0
+            t2x, t2y, t2z = vy * t1z - vz * t1y, vz * t1x - vx * t1z, vx * t1y - vy * t1x
+            rr = math.sqrt(np.random.random())
+            ph = 2.0 * math.pi * np.random.random()
+            p1, p2 = rr * math.cos(ph), rr * math.sin(ph)
+            sh = 0.5 * (1.0 + vz)
+            p2 = (1.0 - sh) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + sh * p2
+            p3 = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
+            hx = alpha * (p1 * t1x + p2 * t2x + p3 * vx)
+            hy = alpha * (p1 * t1y + p2 * t2y + p3 * vy)
+            hz = max(1e-7, p1 * t1z + p2 * t2z + p3 * vz)
+            inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+            hx, hy, hz = hx * inv, hy * inv, hz * inv
+            c = ox * hx + oy * hy + oz * hz
+            if c <= 0.0:
+                continue
+            refl, cos_t = fresnel(n_i, n_t, c)
+            if np.random.random() < refl:
+                wx, wy, wz = 2.0 * c * hx - ox, 2.0 * c * hy - oy, 2.0 * c * hz - oz
+                if wz <= 0.0:
+                    continue
+                escaped = False
+            else:
+                rel = n_i / n_t
+                a = rel * c - cos_t
+                wx, wy, wz = -rel * ox + a * hx, -rel * oy + a * hy, -rel * oz + a * hz
+                if wz >= 0.0:
+                    continue
+                escaped = True
+            if np.random.random() * (1.0 + lam_o + smith_lambda(abs(wz), alpha)) < 1.0 + lam_o:
+                return wx, wy, wz, escaped
+        return ux, uy, -uz, False
+
     @numba.njit(cache=True, parallel=True)
-    def simulate(n_photons, n_batches, seed, z_top, z_bot, mua, mus, g, n, n_above, n_below, edges):
+    def simulate(n_photons, n_batches, seed, z_top, z_bot, mua, mus, g, n, n_above, n_below, edges, alpha_top):
         n_layers = mua.size
         n_bins = edges.size - 1
         R = np.zeros((n_batches, n_bins))
@@ -114,14 +171,19 @@ def _build():
                         s_left = (s - db) * mut
                         nxt = layer + 1 if uz > 0.0 else layer - 1
                         n_t = n_below if nxt >= n_layers else (n_above if nxt < 0 else n[nxt])
-                        refl, cos_t = fresnel(n[layer], n_t, abs(uz))
-                        if np.random.random() < refl:
-                            uz = -uz
+                        if nxt < 0 and alpha_top > 0.0:  # the rough top face: reflected in, or out
+                            ux, uy, uz, through = rough_top(ux, uy, uz, n[layer], n_t, alpha_top)
                         else:
-                            ratio = n[layer] / n_t
-                            ux *= ratio
-                            uy *= ratio
-                            uz = cos_t if uz > 0.0 else -cos_t
+                            refl, cos_t = fresnel(n[layer], n_t, abs(uz))
+                            through = np.random.random() >= refl
+                            if through:
+                                ratio = n[layer] / n_t
+                                ux *= ratio
+                                uy *= ratio
+                                uz = cos_t if uz > 0.0 else -cos_t
+                            else:
+                                uz = -uz
+                        if through:
                             if nxt < 0 or nxt >= n_layers:
                                 r = math.sqrt(x * x + y * y)
                                 k = np.searchsorted(edges, r, side="right") - 1
@@ -274,6 +336,10 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
     z_top = np.concatenate([[0.0], z_bot[:-1]])
     n = np.array([layer.eta for layer in L])
     notes = []
+    if stack.roughness > 0:  # what the rough face reflects of the normal beam (the rest enters along the normal)
+        from .fresnel import rough_dielectric_reflectance
+
+        rough_specular = rough_dielectric_reflectance(L[0].eta / stack.outside_eta, stack.roughness)
     if any(layer.g is None for layer in L):
         notes.append("layers given with sigma_s_reduced only are simulated with g = 0 (sigma_s = sigma_s_reduced)")
     C = stack.n_channels
@@ -286,7 +352,7 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
         mus = np.array([layer.sigma_s_reduced[c] / (1.0 - gi) for layer, gi in zip(L, g)])
         mua = np.array([layer.sigma_a[c] for layer in L])
         Rb, Tb, tb, per, r_sp = kernel(photons, batches, seed + 7919 * c, z_top, z_bot, mua, mus, g, n,
-                                       stack.outside_eta, stack.below_eta, edges)
+                                       stack.outside_eta, stack.below_eta, edges, stack.roughness**2)
         used = per * batches
         for key, arr in (("R", Rb), ("T", Tb)):
             dens = arr[:, 0::2] / per / area  # per batch, per entering photon, 1/mm²
@@ -299,5 +365,6 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
         tot["T_total_se"][c] = (frac[:, 1] + frac[:, 2]).std(ddof=1) / math.sqrt(batches)
         tot["T_collimated"][c] = frac[:, 2].mean()
     return Reference(list(stack.channels), r, out["R"], out["T"], out["R_se"], out["T_se"], tot["R_total"],
-                     tot["T_total"], tot["R_total_se"], tot["T_total_se"], tot["T_collimated"], float(r_sp), used,
+                     tot["T_total"], tot["R_total_se"], tot["T_total_se"], tot["T_collimated"],
+                     float(rough_specular if stack.roughness > 0 else r_sp), used,
                      seed, (time.perf_counter() - t0) * 1e3, np.column_stack([inner, outer]), notes)

@@ -17,7 +17,11 @@ with the transverse phase e^{−ikx} in the extinction): exact for the
 discretised directions at any optical thickness, a half-space in one step.
 Layers are then added (van de Hulst 1980), bottom-up onto a half-space.
 Both faces reflect with the Fresnel factor of each direction (total
-internal reflection included); the beam bounces between them.
+internal reflection included); the beam bounces between them. A rough top face
+(``Stack.roughness``, GGX) reflects each direction with its rough internal
+reflectance into the mirror direction (:func:`_face`): what it lets out is
+exact per direction, the spread of what it reflects back is left out (measured
+against the Monte Carlo, which samples microfacets: totals within 0.1 %).
 
 The totals come from the same equations at k = 0 with the azimuthal average
 only (a normal beam's light there is azimuthally symmetric): N_μ = 24
@@ -395,9 +399,10 @@ def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, ro
     over directions is left out)."""
     q, V = quadrature(n_mu, n_phi, mu_c), real_basis(n_mu, n_phi)
     if roughness > 0.0:
-        from .fresnel import rough_internal_reflectance
+        from .fresnel import rough_internal_reflectances
 
-        values = {m: rough_internal_reflectance(eta, roughness, m) for m in (*np.unique(q.mu).tolist(), 1.0)}
+        nodes = np.unique(np.concatenate([q.mu, [1.0]]))
+        values = dict(zip(nodes.tolist(), rough_internal_reflectances(eta, roughness, nodes).tolist()))
         F, F0 = np.array([values[m] for m in q.mu.tolist()]), values[1.0]
     else:
         F = fresnel_unpolarised(q.mu, eta)
@@ -446,7 +451,7 @@ def _phases(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], g: float) ->
     return phase_matrices(quadrature(n_mu, n_phi, mu_c), delta_m(g, legendre_order(n_mu, n_phi))[1])
 
 
-def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int, roughness: float = 0.0
+def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
                           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
     """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top.
 
@@ -480,7 +485,7 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
             a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
             ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
                 if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
-    F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top, roughness)
+    F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top, stack.roughness)
     R_ss = (ss @ leave_t).real
     if stack.layers[-1].is_semi_infinite:  # lit from the top only: fold the layers onto the half-space
         R_in, u_in = parts[-1].Rt, parts[-1].ut
@@ -528,18 +533,18 @@ def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]
     return (*layer.scattering(c), float(layer.thickness_mm), float(layer.eta))
 
 
-def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int, roughness: float = 0.0):
+def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int):
     """(R̂_ms, T̂, T_collimated, R_collimated) of channel c on frequencies ``k``, memoised by the layers' values."""
     key = tuple(_layer_key(layer, c) for layer in stack.layers)
-    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi, roughness)
+    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi, stack.roughness)
 
 
 @lru_cache(maxsize=2048)
 def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int,
                     roughness: float = 0.0):
     stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
-                  outside_eta, below_eta)
-    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi, roughness)
+                  outside_eta, below_eta, roughness=roughness)
+    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
     return ms, T, coll, r_coll
 
 
@@ -629,12 +634,10 @@ def _single_scattering_total(stack: Stack, c: int, order: int) -> float:
     return single_scattering_total(*_top_single_scattering(stack, c, order))
 
 
-def converged_totals(stack: Stack, c: int, n_mu: int, roughness: float = 0.0) -> tuple[float, float]:
+def converged_totals(stack: Stack, c: int, n_mu: int) -> tuple[float, float]:
     """(R_total, T_total) of channel c from the azimuth-averaged discrete-ordinates solve with ``n_mu`` directions
-    per hemisphere at k = 0 (:data:`TOTALS_MU`): single scattering exact, both collimated parts included.
-    ``roughness``: the top face rough from inside (:func:`_face`; the single scattering then still leaves through a
-    smooth face)."""
-    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, 0, roughness)
+    per hemisphere at k = 0 (:data:`TOTALS_MU`): single scattering exact, both collimated parts included."""
+    ms, tt, coll, r_coll = _channel(stack, c, (0.0,), n_mu, 0)
     return (float(ms[0]) + _single_scattering_total(stack, c, legendre_order(n_mu, 0)) + r_coll,
             float(tt[0]) + coll)
 
@@ -700,14 +703,13 @@ def angular_error_estimate(stack: Stack, tolerance: float) -> float:
 
 @one_blas_thread
 def rough_surface_totals(stack: Stack, roughness: float, tolerance: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-    """(R_total, T_total) per channel (per unit flux entering) with the top face rough from inside: what a rough
-    skin surface (GGX, Blender roughness ``roughness``) lets out, where profiles, bakes and the presets assume a
-    smooth exit. A study (README, "Why the product bake is a few % darker than the reference"), not a model
-    option yet."""
-    if not 0.0 <= roughness <= 1.0:
-        raise InputError(f"roughness must be in 0–1, got {roughness!r}", where="roughness")
+    """(R_total, T_total) per channel (per unit flux entering) of ``stack`` under a top face of GGX ``roughness``
+    (Blender's Roughness) in place of its own: the converged totals the profiles scale to."""
+    from dataclasses import replace
+
+    rough = replace(stack, roughness=roughness)  # validates the roughness
     n_mu = TOTALS_MU[settings_for(tolerance, max_anisotropy(stack))[:2]]
-    R, T = zip(*(converged_totals(stack, c, n_mu, float(roughness)) for c in range(stack.n_channels)))
+    R, T = zip(*(converged_totals(rough, c, n_mu) for c in range(stack.n_channels)))
     return np.array(R), np.array(T)
 
 
@@ -794,7 +796,8 @@ def _top_single_scattering(stack: Stack, c: int, order: int) -> tuple[float, ...
     top = stack.layers[0]
     sa, sigma_s, g = top.scattering(c)
     f, _ = delta_m(g, order)
-    return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s
+    return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s, \
+        stack.roughness
 
 
 def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float = 1e-4) -> np.ndarray:
@@ -807,8 +810,8 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
     """
     out, order = [], _setting_order(stack, tolerance)
     for c in range(stack.n_channels):
-        sa, ss, g, eta, d, st = _top_single_scattering(stack, c, order)
-        out.append(single_scattering(sa, ss, g, eta, d, r_mm, sigma_t=st))
+        sa, ss, g, eta, d, st, rough = _top_single_scattering(stack, c, order)
+        out.append(single_scattering(sa, ss, g, eta, d, r_mm, sigma_t=st, roughness=rough))
     return np.array(out)
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, check_table, read_toml
+from ..physics.fresnel import rough_dielectric_reflectance
 from ..physics.models import BEST_MODEL
 from ..physics.profile import total_reflectance
 from .colour_pipeline import colour_module, sample_wavelengths, xyz_to_lab, xyz_weights
@@ -117,18 +118,19 @@ def surface_fresnel(eta: float, outside_eta: float = 1.0) -> float:
 
 
 def observed_spectrum(params: SkinParameters, wavelengths_nm: np.ndarray, specular_included: bool,
-                      model: str = BEST_MODEL) -> np.ndarray:
-    """R_obs(λ) of a d/8 instrument (module docstring) at ``wavelengths_nm`` (nm)."""
-    r = total_reflectance(skin_stack(params, wavelengths_nm), model)
-    f0 = surface_fresnel(params.eta)
+                      model: str = BEST_MODEL, roughness: float = 0.0) -> np.ndarray:
+    """R_obs(λ) of a d/8 instrument (module docstring) at ``wavelengths_nm`` (nm), the skin under a surface of GGX
+    ``roughness`` (its reflectance along the view, :func:`.fresnel.rough_dielectric_reflectance`; F(0) if smooth)."""
+    r = total_reflectance(skin_stack(params, wavelengths_nm, roughness=roughness), model)
+    f0 = surface_fresnel(params.eta) if roughness <= 0 else rough_dielectric_reflectance(params.eta, roughness)
     return (1.0 - f0) * r + (f0 if specular_included else 0.0)
 
 
 def skin_lab(params: SkinParameters, anchor: Anchor, model: str = BEST_MODEL,
-             step_nm: float = DEFAULT_STEP_NM) -> np.ndarray:
-    """CIELAB of the skin as the instrument of ``anchor`` measures it."""
+             step_nm: float = DEFAULT_STEP_NM, roughness: float = 0.0) -> np.ndarray:
+    """CIELAB of the skin (surface of GGX ``roughness``) as the instrument of ``anchor`` measures it."""
     lam = sample_wavelengths(step_nm)
-    spectrum = observed_spectrum(params, lam, anchor.specular_included, model)
+    spectrum = observed_spectrum(params, lam, anchor.specular_included, model, roughness)
     xyz = xyz_weights(lam, anchor.illuminant, anchor.observer) @ spectrum
     return xyz_to_lab(xyz, anchor.illuminant, anchor.observer)
 
@@ -138,6 +140,7 @@ def delta_e_lab(lab_a, lab_b) -> float:
     return float(colour_module().delta_E(np.asarray(lab_a, float), np.asarray(lab_b, float), method="CIE 2000"))
 
 
-def delta_e_to_anchor(params: SkinParameters, anchor: Anchor, model: str = BEST_MODEL) -> float:
+def delta_e_to_anchor(params: SkinParameters, anchor: Anchor, model: str = BEST_MODEL,
+                      roughness: float = 0.0) -> float:
     """CIEDE2000 between the skin seen as ``anchor`` was measured and the measured mean."""
-    return delta_e_lab(skin_lab(params, anchor, model), anchor.lab)
+    return delta_e_lab(skin_lab(params, anchor, model, roughness=roughness), anchor.lab)

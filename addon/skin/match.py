@@ -142,8 +142,9 @@ def fit_lab(target_lab, observe: Callable[[SkinParameters], np.ndarray], base: S
 def match_rgb(rgb, base: SkinParameters, settings: ColourSettings | None = None,
               free: tuple[str, ...] = DEFAULT_FREE, model: str = BEST_MODEL,
               max_delta_e: float = DEFAULT_MAX_DELTA_E,
-              cancel: threading.Event | None = None) -> tuple[MatchResult, np.ndarray]:
-    """Parameters whose total reflectance (linear working-space RGB, per unit entering flux) is ``rgb``."""
+              cancel: threading.Event | None = None, roughness: float = 0.0) -> tuple[MatchResult, np.ndarray]:
+    """Parameters whose total reflectance (linear working-space RGB, per unit entering flux, under a surface of GGX
+    ``roughness``) is ``rgb``."""
     settings = settings or ColourSettings()
     target_rgb = np.asarray(rgb, dtype=float)
     if target_rgb.shape != (3,) or not np.all(np.isfinite(target_rgb)) or np.any(target_rgb < 0) \
@@ -155,12 +156,16 @@ def match_rgb(rgb, base: SkinParameters, settings: ColourSettings | None = None,
     def lab_of_rgb(x):
         return rgb_to_lab(x, settings.working_space, settings.illuminant)
 
-    result = fit_lab(lab_of_rgb(target_rgb), lambda p: lab_of_rgb(skin_total_rgb(p, settings, model=model)), base,
-                     free, max_delta_e, cancel)
-    return result, skin_total_rgb(result.parameters, settings, model=model)
+    def rgb_of(p):
+        return skin_total_rgb(p, settings, model=model, roughness=roughness)
+
+    result = fit_lab(lab_of_rgb(target_rgb), lambda p: lab_of_rgb(rgb_of(p)), base, free, max_delta_e, cancel)
+    return result, rgb_of(result.parameters)
 
 
 def match_anchor(anchor: Anchor, base: SkinParameters, free: tuple[str, ...] = DEFAULT_FREE,
-                 model: str = BEST_MODEL, max_delta_e: float = DEFAULT_MAX_DELTA_E) -> MatchResult:
-    """Parameters whose colour, measured as ``anchor`` was, is the anchor's mean."""
-    return fit_lab(anchor.lab, lambda p: skin_lab(p, anchor, model), base, free, max_delta_e)
+                 model: str = BEST_MODEL, max_delta_e: float = DEFAULT_MAX_DELTA_E,
+                 roughness: float = 0.0) -> MatchResult:
+    """Parameters whose colour, measured as ``anchor`` was (the skin under a surface of GGX ``roughness``), is the
+    anchor's mean."""
+    return fit_lab(anchor.lab, lambda p: skin_lab(p, anchor, model, roughness=roughness), base, free, max_delta_e)

@@ -133,8 +133,9 @@ def dermis_scattering(p: SkinParameters, wavelength_nm) -> np.ndarray:
 WAVELENGTH_RANGE_NM = (300.0, 1000.0)
 
 
-def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0) -> Stack:
-    """Epidermis over dermis, one channel per wavelength (nm, within :data:`WAVELENGTH_RANGE_NM`)."""
+def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0, roughness: float = 0.0) -> Stack:
+    """Epidermis over dermis, one channel per wavelength (nm, within :data:`WAVELENGTH_RANGE_NM`), under a surface
+    of GGX ``roughness`` (0: smooth; a skin preset's is its ``[surface] roughness``)."""
     try:
         lam = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
     except (TypeError, ValueError):
@@ -150,4 +151,4 @@ def skin_stack(p: SkinParameters, wavelengths_nm, outside_eta: float = 1.0) -> S
     derm = Layer.create(dermis_absorption(p, lam), sigma_s=dermis_scattering(p, lam) / (1 - g), g=g,
                         thickness_mm=p.dermis_mm, eta=p.eta, name="dermis")
     below = p.eta if math.isinf(p.dermis_mm) else 1.0
-    return Stack((epi, derm), outside_eta, below, wavelengths_nm=tuple(float(x) for x in lam))
+    return Stack((epi, derm), outside_eta, below, wavelengths_nm=tuple(float(x) for x in lam), roughness=roughness)

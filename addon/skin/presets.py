@@ -41,6 +41,10 @@ KINDS = ("skin", "stack")
 _NAME = re.compile(r"^[a-z0-9_]+$")
 
 
+#: Skin's surface roughness where a preset or the user gives none (Blender's Roughness; the built-in skins' value).
+DEFAULT_ROUGHNESS = 0.4
+
+
 @dataclass
 class Preset:
     """A validated preset. Exactly one of ``skin`` / ``stack`` is set, per ``kind``."""
@@ -57,6 +61,11 @@ class Preset:
     path: Path | None = None
     #: Id of the measured skin colour (``skin.anchors``) a skin preset represents ("" for none).
     anchor: str = ""
+
+    @property
+    def roughness(self) -> float:
+        """The surface's GGX roughness (``[surface] roughness``, else :data:`DEFAULT_ROUGHNESS`)."""
+        return float(self.surface.get("roughness", DEFAULT_ROUGHNESS))
 
     @property
     def stack(self) -> Stack | None:

@@ -56,11 +56,12 @@ def weights_for(wavelengths_nm: np.ndarray, settings: ColourSettings) -> np.ndar
 
 
 def skin_total_rgb(params: SkinParameters, settings: ColourSettings | None = None, combine: str = "aware",
-                   model: str = BEST_MODEL) -> np.ndarray:
-    """Total diffuse reflectance as linear RGB (3,), without any inverse transform."""
+                   model: str = BEST_MODEL, roughness: float = 0.0) -> np.ndarray:
+    """Total diffuse reflectance (per unit flux entering, the skin under a surface of GGX ``roughness``) as linear
+    RGB (3,), without any inverse transform."""
     settings = settings or ColourSettings()
     lam = settings.wavelengths()
-    r_total = total_reflectance(skin_stack(params, lam), model, combine)
+    r_total = total_reflectance(skin_stack(params, lam, roughness=roughness), model, combine)
     return weights_for(lam, settings) @ r_total
 
 
@@ -112,12 +113,13 @@ def skin_profile(
     combine: str = "aware",
     tolerance: float = DEFAULT_TOLERANCE,
     n_radii: int = 0,
+    roughness: float = 0.0,
 ) -> tuple[Profile, Profile]:
-    """(RGB profile, spectral profile) of a skin. RGB is linear in ``settings.working_space``; ``n_radii`` as in
-    :func:`.compute_profile`."""
+    """(RGB profile, spectral profile) of a skin under a surface of GGX ``roughness`` (0: smooth). RGB is linear in
+    ``settings.working_space``; ``n_radii`` as in :func:`.compute_profile`."""
     settings = settings or ColourSettings()
     working_space_name(settings.working_space)
     lam = settings.wavelengths()
-    spectral = compute_profile(skin_stack(params, lam), r_mm, model=model, combine=combine, tolerance=tolerance,
-                               n_radii=n_radii)
+    spectral = compute_profile(skin_stack(params, lam, roughness=roughness), r_mm, model=model, combine=combine,
+                               tolerance=tolerance, n_radii=n_radii)
     return to_rgb_profile(spectral, weights_for(lam, settings)), spectral

@@ -118,6 +118,7 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     from ..bake.bake import bake
     from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
     from ..physics.models import BEST_MODEL
+    from ..skin.presets import DEFAULT_ROUGHNESS
     from ..skin.spectral_profile import skin_profile
 
     base = load_library().get("fitzpatrick_iii").skin
@@ -138,12 +139,12 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
 
     rows = []
     t_mp = timed(lambda: skin_profile(fresh(), model="multipole"))
-    t_tr = timed(lambda: skin_profile(fresh(), model=BEST_MODEL))
+    t_tr = timed(lambda: skin_profile(fresh(), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS))
     pairs = []
     for _ in range(reps):  # bake and its own profile on the same skin, each cold
         p = fresh()
         t0 = time.perf_counter()
-        skin_profile(p, model=BEST_MODEL)
+        skin_profile(p, model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)  # the surface the bake counts
         profile_ms = (time.perf_counter() - t0) * 1e3
         get_model(BEST_MODEL).clear_caches()
         t0 = time.perf_counter()
@@ -152,9 +153,9 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     slider = []
     for _ in range(reps):  # a melanin slider: the epidermis changes, the dermis's operators are reused
         p = fresh()
-        skin_profile(p, model=BEST_MODEL)
+        skin_profile(p, model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)
         t0 = time.perf_counter()
-        skin_profile(p.replace(melanin=p.melanin * 1.01), model=BEST_MODEL)
+        skin_profile(p.replace(melanin=p.melanin * 1.01), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)
         slider.append((time.perf_counter() - t0) * 1e3)
     mp, tr = float(np.median(t_mp)), float(np.median(t_tr))
     rows.append({"method": "skin profile + RGB", "setting": "multipole, 21 wavelengths, 128 radii (cold)",

@@ -121,8 +121,9 @@ def check_footprint(footprint_mm: tuple[float, float]) -> tuple[float, float]:
 
 
 def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_de: float = DEFAULT_BUDGET_DE,
-              settings: ColourSettings | None = None, best_model: str = BEST_MODEL) -> dict:
-    """The cheapest setting within ``budget_de`` for a skin seen at ``footprint_mm`` (lo, hi) mm per pixel."""
+              settings: ColourSettings | None = None, best_model: str = BEST_MODEL, roughness: float = 0.4) -> dict:
+    """The cheapest setting within ``budget_de`` for a skin seen at ``footprint_mm`` (lo, hi) mm per pixel, under
+    a surface of GGX ``roughness`` (the bake's default; the models that treat the face as smooth pay for it)."""
     if not (budget_de > 0 and math.isfinite(budget_de)):
         raise InputError(f"must be a finite ΔE2000 > 0, got {budget_de!r}", where="--budget-de")
     lo, hi = check_footprint(footprint_mm)
@@ -131,10 +132,12 @@ def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_
     def colour(step: float) -> ColourSettings:
         return ColourSettings(step, settings.illuminant, settings.working_space)
 
-    (best, _), best_ms = _cold(lambda: skin_profile(params, settings=colour(DEFAULT_STEP_NM), model=best_model))
+    (best, _), best_ms = _cold(lambda: skin_profile(params, settings=colour(DEFAULT_STEP_NM), model=best_model,
+                                                    roughness=roughness))
     k = frequencies(lo, best.r_mm)
     ref = frequency_response(best.r_mm, best.R, best.R_total, k)
-    _, brdf_ms = _cold(lambda: skin_total_rgb(params, colour(DEFAULT_STEP_NM), model=best_model))
+    _, brdf_ms = _cold(lambda: skin_total_rgb(params, colour(DEFAULT_STEP_NM), model=best_model,
+                                              roughness=roughness))
     brdf = np.repeat(ref[:, :1], k.size, axis=1)  # the exact total at every frequency: no blur
     blur_de = pattern_delta_e(brdf, ref, k, lo, settings.working_space)
     view_de = view_angle_delta_e(ref[:, 0], settings.working_space)
@@ -147,7 +150,7 @@ def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_
             prof, ms = best, best_ms
         else:
             (prof, _), ms = _cold(lambda: skin_profile(params, settings=colour(step), model=model,  # noqa: B023
-                                                       tolerance=tol))  # noqa: B023
+                                                       tolerance=tol, roughness=roughness))  # noqa: B023
         profiles[name] = prof
         hat = frequency_response(prof.r_mm, prof.R, prof.R_total, k)
         candidates.append({"setting": name, "model": model, "spectral_step_nm": step, "tolerance": tol,
