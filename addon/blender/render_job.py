@@ -571,6 +571,9 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
             metrics["regions"] = {name: {"pixels": int(m.sum()),
                                          "noise_floor": region_floor(half_a, half_b, m, scale, working_space)}
                                   for name, m in regions.items()}
+            # where each region lies (red: lit skin, green: terminator band, blue: backlit ear), readable as masks
+            _write_png(out / "regions.png", np.stack([regions[k] for k in ("lit skin", "terminator", "backlit ear")],
+                                                     axis=-1).astype(float))
         for model, (exr, _) in paths.items():
             if model == "reference":
                 continue
