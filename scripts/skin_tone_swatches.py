@@ -49,7 +49,7 @@ def rendered_rgb(preset) -> np.ndarray:
 def main() -> int:
     import OpenImageIO as oiio
 
-    from multilayer_skin.addon.skin.anchors import surface_fresnel
+    from multilayer_skin.addon.physics.fresnel import rough_dielectric_reflectance
     from multilayer_skin.addon.skin.colour_pipeline import delta_e2000
     from multilayer_skin.addon.skin.spectral_profile import skin_total_rgb
 
@@ -61,10 +61,10 @@ def main() -> int:
             "|---|---|---|---|---|---|---|---|---|---|"]
     for i, p in enumerate(skins):
         anchor = get_anchor(p.anchor)
-        lab = skin_lab(p.skin, anchor)
-        f0 = surface_fresnel(p.skin.eta)
+        lab = skin_lab(p.skin, anchor, roughness=p.roughness)  # through the preset's own rough surface
+        f0 = rough_dielectric_reflectance(p.skin.eta, p.roughness)
         seen = lambda rgb: (1 - f0) * np.asarray(rgb) + (f0 if anchor.specular_included else 0.0)  # noqa: E731
-        model_rgb = seen(skin_total_rgb(p.skin))
+        model_rgb = seen(skin_total_rgb(p.skin, roughness=p.roughness))
         rendered = rendered_rgb(p) + (f0 if anchor.specular_included else 0.0)  # the surface's share is in it
         x = i * (3 * TILE + 8)
         img[:, x:x + TILE] = lab_to_srgb(lab, anchor.observer)

@@ -198,14 +198,26 @@ def rough_exit_reflectance(cos_i: np.ndarray, eta: float, roughness: float) -> n
     cos_i = np.asarray(cos_i, dtype=float)
     if roughness <= 0.0:
         return fresnel_unpolarised(cos_i, eta)
-    return _exit_interpolant(float(eta), float(roughness))(np.clip(cos_i, 1e-4, 1.0))
+    x0, h, F = _exit_dense(float(eta), float(roughness))
+    u = np.clip((cos_i - x0) / h, 0.0, F.size - 1.000001)  # a uniform grid: the node by arithmetic, no search
+    i = u.astype(np.intp)
+    t = u - i
+    return F[i] * (1.0 - t) + F[i + 1] * t
+
+
+#: Cosines of the dense resampling of :func:`rough_exit_table` that :func:`rough_exit_reflectance` interpolates
+#: linearly (as exact as the monotone cubic through the table, at the cost of a table lookup).
+EXIT_DENSE = 4097
 
 
 @lru_cache(maxsize=16)
-def _exit_interpolant(eta: float, roughness: float):
+def _exit_dense(eta: float, roughness: float) -> tuple[float, float, np.ndarray]:
+    """(first cosine, spacing, reflectance) on :data:`EXIT_DENSE` uniform cosines up to 1."""
     from scipy.interpolate import PchipInterpolator
 
-    return PchipInterpolator(*rough_exit_table(eta, roughness))
+    mu, F = rough_exit_table(eta, roughness)
+    dense = np.linspace(mu[0], 1.0, EXIT_DENSE)
+    return float(mu[0]), float(dense[1] - dense[0]), PchipInterpolator(mu, F)(dense)
 
 
 def fresnel_outside(cos_i: np.ndarray, eta: float) -> np.ndarray:
