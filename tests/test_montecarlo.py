@@ -109,3 +109,20 @@ def test_cli_reference_contract(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "multilayer_skin", "reference", "--stack", str(f), "--photons", "-5"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_photons_per_channel():
+    """One photon count per channel: each channel's walks are its own (the same seed and count give the same
+    result whatever the other channels get), and a count list of the wrong length or below the batch count is
+    refused."""
+    from multilayer_skin.addon.errors import InputError
+
+    two = Stack((Layer.create([0.1, 0.5], [2.0, 2.0], math.inf, 1.4),), 1.0, 1.4)
+    r = [0.5, 1.0]
+    both = simulate_stack(two, [3200, 6400], r, seed=4)
+    assert both.photons == [3200, 6400]
+    again = simulate_stack(two, [3200, 1600], r, seed=4)
+    assert again.R_total[0] == both.R_total[0] and again.R_total[1] != both.R_total[1]
+    for bad in ([3200], [3200, 8], [3200, True]):
+        with pytest.raises(InputError, match="photons"):
+            simulate_stack(two, bad, r)

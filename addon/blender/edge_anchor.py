@@ -44,11 +44,26 @@ def pixel_average(x_mm: np.ndarray, fn, pixel_mm: float, sub: int = 5) -> np.nda
     return np.mean([fn(x_mm + o) for o in offsets], axis=0)
 
 
+def photons_per_channel(stack: Stack, photons: int) -> list[int]:
+    """``photons`` for the brightest channel and more for darker ones, ∝ 1/R_total (the classic multipole's, only to
+    share the photons out): the edge's noise as a fraction of the lit level goes as 1/√(N R_total), and a dark
+    channel's photons end their walks soonest (fitzpatrick_iii at 616/570/449 nm: 3.3/1.1/0.9 s per 60 000)."""
+    from ..physics.profile import total_reflectance
+
+    lit = np.maximum(total_reflectance(stack, "multipole"), 1e-3)
+    return [int(photons * min(MAX_PHOTON_SHARE, float(lit.max() / v))) for v in lit]
+
+
+#: At most this many times ``photons`` for one channel (:func:`photons_per_channel`).
+MAX_PHOTON_SHARE = 4.0
+
+
 def monte_carlo_edge(stack: Stack, x_mm: np.ndarray, pixel_mm: float, photons: int, seed: int) -> dict:
-    """E(x) per unit incident irradiance from the Monte Carlo (pixel-averaged), its noise and lit level."""
+    """E(x) per unit incident irradiance from the Monte Carlo (pixel-averaged), its noise and lit level; ``photons``
+    for the brightest channel (:func:`photons_per_channel`)."""
     from ..physics.montecarlo import simulate_stack
 
-    ref = simulate_stack(stack, photons, MC_RADII, seed=seed)
+    ref = simulate_stack(stack, photons_per_channel(stack, photons), MC_RADII, seed=seed)
     entering = 1.0 - ref.R_specular
     E = pixel_average(x_mm, lambda x: edge_exitance(ref.r_mm, ref.R, ref.R_total, x), pixel_mm) * entering
     # noise: the bins' standard errors through the same linear map (independent bins)

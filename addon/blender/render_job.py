@@ -699,11 +699,13 @@ def write_report(out: Path, metrics: dict, models: list[str]) -> None:
         lines += ["", "![profiles](profile.png)"]
     if "models" in metrics.get("edge", {}):
         e = metrics["edge"]
+        n = e["monte_carlo"]["photons"]
+        photons = "/".join(f"{x:,}" for x in n) + " (R/G/B)" if isinstance(n, list) else f"{n:,}"
         lines += ["", "## Shadow-edge anchor", "",
                   f"A flat slab of the skin (at {', '.join(f'{w:g}' for w in e['wavelengths_nm'])} nm, its own g, air "
                   f"above) lit over x > 0, seen across the edge ({e['pixel_mm']:g} mm pixels, {e['samples']} samples, "
-                  f"highlight subtracted), against the project's Monte Carlo ({e['monte_carlo']['photons']} photons, "
-                  "exact up to its noise). Max |difference| over log-spaced bins for "
+                  f"highlight subtracted), against the project's Monte Carlo ({photons} photons, "
+                  "exact up to its noise; the face rough as the bakes'). Max |difference| over log-spaced bins for "
                   f"{e['window_mm'][0]:g} mm ≤ |x| ≤ {e['window_mm'][1]:g} mm, as a fraction of the lit level "
                   f"(pass ≤ {100 * e['pass_fraction']:g} %), beside the noise floor of the render.", "",
                   "![edge](edge.png)", "", "| model | max difference R/G/B | noise floor R/G/B | passes |",

@@ -262,7 +262,7 @@ class Reference:
     T_total_se: np.ndarray
     T_collimated: np.ndarray
     R_specular: float
-    photons: int
+    photons: int | list[int]  # per channel where the channels got different counts
     seed: int
     timing_ms: float
     bin_edges_mm: np.ndarray  # (Nr, 2) inner, outer radius of each annulus
@@ -316,14 +316,18 @@ def bin_edges(r_mm) -> tuple[np.ndarray, np.ndarray]:
     return inner, r + half
 
 
-def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int = 16) -> Reference:
+def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16) -> Reference:
     """Run the reference for every channel of ``stack`` and return binned profiles with standard errors.
+    ``photons``: per channel, or one count per channel (a list).
 
     Layers given only as σs′ are simulated with g = 0 and σs = σs′ (similarity equivalent).
     """
     kernel = _kernel()
-    if not (isinstance(photons, int) and photons >= batches):
-        raise InputError(f"photons must be an integer >= {batches}, got {photons!r}", where="--photons")
+    per_channel = [photons] * stack.n_channels if isinstance(photons, int) else list(photons)
+    if len(per_channel) != stack.n_channels or not all(
+            isinstance(p, int) and not isinstance(p, bool) and p >= batches for p in per_channel):
+        raise InputError(f"photons must be an integer >= {batches} (or one per channel), got {photons!r}",
+                         where="--photons")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
         raise InputError(f"seed must be an integer in [0, 2^62), got {seed!r}", where="--seed")
     t0 = time.perf_counter()
@@ -346,14 +350,14 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
     out = {k: np.zeros((C, r.size)) for k in ("R", "T", "R_se", "T_se")}
     tot = {k: np.zeros(C) for k in ("R_total", "T_total", "R_total_se", "T_total_se", "T_collimated")}
     r_sp = 0.0
-    used = 0
+    used = []
     for c in range(C):
         g = np.array([0.0 if layer.g is None else layer.g[c] for layer in L])
         mus = np.array([layer.sigma_s_reduced[c] / (1.0 - gi) for layer, gi in zip(L, g)])
         mua = np.array([layer.sigma_a[c] for layer in L])
-        Rb, Tb, tb, per, r_sp = kernel(photons, batches, seed + 7919 * c, z_top, z_bot, mua, mus, g, n,
+        Rb, Tb, tb, per, r_sp = kernel(per_channel[c], batches, seed + 7919 * c, z_top, z_bot, mua, mus, g, n,
                                        stack.outside_eta, stack.below_eta, edges, stack.roughness**2)
-        used = per * batches
+        used.append(per * batches)
         for key, arr in (("R", Rb), ("T", Tb)):
             dens = arr[:, 0::2] / per / area  # per batch, per entering photon, 1/mm²
             out[key][c] = dens.mean(axis=0)
@@ -366,5 +370,6 @@ def simulate_stack(stack: Stack, photons: int, r_mm, seed: int = 1, batches: int
         tot["T_collimated"][c] = frac[:, 2].mean()
     return Reference(list(stack.channels), r, out["R"], out["T"], out["R_se"], out["T_se"], tot["R_total"],
                      tot["T_total"], tot["R_total_se"], tot["T_total_se"], tot["T_collimated"],
-                     float(rough_specular if stack.roughness > 0 else r_sp), used,
+                     float(rough_specular if stack.roughness > 0 else r_sp),
+                     used[0] if len(set(used)) == 1 else used,
                      seed, (time.perf_counter() - t0) * 1e3, np.column_stack([inner, outer]), notes)
