@@ -338,18 +338,21 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
     f = np.ones_like(R_total)
     notes: list[str] = []
     if beam:  # exact single scattering of the top layer, in r
-        ss = m.single_scattering(stack, grid.r, tolerance)
         at_eps = lambda rows: np.array([np.interp(math.log(eps), np.log(grid.r), row) for row in rows])  # noqa: E731
-        # sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width
+        # sources reach the surface and R_ss ∝ 1/r: R(0) is reported as R(ε), the smoothing width, read off the
+        # grid in ln r; the single scattering is needed only at the grid radii that reading uses
+        ss = np.zeros_like(R_grid)
+        j = int(np.clip(np.searchsorted(grid.r, eps), 1, grid.r.size - 1))
+        ss[:, j - 1:j + 1] = m.single_scattering(stack, grid.r[j - 1:j + 1], tolerance)
         R0_ms, R0 = at_eps(R_grid), at_eps(R_grid + ss)
-        R_ms_grid, R_grid = R_grid, R_grid + ss
+        R_ms_grid, R_grid = R_grid, None  # the beam models' profile is R_ms_grid + the exact ss at each radius
         T0 = at_eps(T_grid)
         ss_total = m.single_scattering_totals(stack, tolerance)
         bad = R_total + ss_total < 0  # diffusion's near-field κ correction larger than its reflectance
         if bad.any():
             R_ms_grid, R0_ms, R_total = R_ms_grid.copy(), R0_ms.copy(), R_total.copy()
             R_ms_grid[bad], R0_ms[bad], R_total[bad] = 0.0, 0.0, 0.0
-            R_grid, R0 = R_ms_grid + ss, R0_ms + at_eps(ss)
+            R0 = R0_ms + at_eps(ss)
             notes.append(f"the {model} diffuse reflectance is negative in {int(bad.sum())} channel(s) (diffusion fails "
                          "in these layers): reported as single scattering only")
         R_total = R_total + ss_total + R_coll
@@ -357,7 +360,7 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         if np.any(f < 1.0):
             notes.append(f"the {model} R + T exceeded 1 in {int(np.sum(f < 1.0))} channel(s): R scaled down to 1 - T "
                          f"(by up to {100 * (1 - float(f.min())):.2g} %)")
-        R_grid, R0, R_total, R_coll = R_grid * f[:, None], R0 * f, R_total * f, R_coll * f
+        R0, R_total, R_coll = R0 * f, R_total * f, R_coll * f
     exact = m.exact_totals(stack)
     if exact is not None:  # shapes kept, totals made exact (multipole-ad)
         R_ad, T_ad = exact
@@ -367,7 +370,9 @@ def _solve(stack: Stack, r_req: np.ndarray | None, m, combine: str, tolerance: f
         # thin, dense film (it has no exit Fresnel term): the exact total bounds it, so R + T stays <= 1.
         T_coll = np.minimum(T_coll, T_ad)
         s_t = np.divide(np.maximum(T_ad - T_coll, 0.0), t_diff, out=np.zeros_like(T_ad), where=t_diff > 0)
-        R_grid, R0, R_total = R_grid * s_r[:, None], R0 * s_r, R_ad
+        R0, R_total = R0 * s_r, R_ad
+        if R_grid is not None:  # None for a beam model (its profile is R_ms_grid + the exact ss)
+            R_grid = R_grid * s_r[:, None]
         T_grid, T0 = T_grid * s_t[:, None], T0 * s_t
         T_total = T_coll + t_diff * s_t
     z_min, l_max = _length_scales(stack)
