@@ -45,13 +45,15 @@ def stacks(draw):
     rows = [draw(layer_rows(i == n - 1)) for i in range(n)]
     if draw(st.booleans()):  # half the stacks share one index (what the one-index models need)
         rows = [(*r[:4], rows[0][4]) for r in rows]
-    return (tuple(rows), draw(st.floats(*RANGES["outside_eta"])), draw(st.floats(*RANGES["below_eta"])))
+    rough = draw(st.one_of(st.just(0.0), st.floats(0.0, 1.0)))  # half smooth, half a rough top face
+    return (tuple(rows), draw(st.floats(*RANGES["outside_eta"])), draw(st.floats(*RANGES["below_eta"])), rough)
 
 
 def build(case) -> Stack:
-    rows, above, below = case
+    rows, above, below, *rough = case
     return Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta, name=f"layer{i + 1}")
-                       for i, (sa, ss, g, d, eta) in enumerate(rows)), above, below)
+                       for i, (sa, ss, g, d, eta) in enumerate(rows)), above, below,
+                 roughness=rough[0] if rough else 0.0)
 
 
 #: failures found by the fuzz runs (issue #19), kept as regression cases
@@ -121,8 +123,8 @@ def _model_test(model: str):
     @given(case=stacks())
     def run(case):
         if get_model(model).supports.one_semi_infinite_layer:
-            rows, above, below = case
-            case = ((rows[0][:3] + (math.inf, rows[0][4]),), above, below)
+            rows, above, below, *rest = case
+            case = ((rows[0][:3] + (math.inf, rows[0][4]),), above, below, *rest)
         check_answer(model, case)
 
     for reg in REGRESSIONS:
@@ -143,7 +145,7 @@ def test_half_space_profiles_integrate_to_their_totals(case):
     from multilayer_skin.addon.physics.profile import compute_profile
     from multilayer_skin.addon.studies.robustness import reflected_energy
 
-    rows, above, below = case
+    rows, above, below, *_ = case  # smooth: the diffusion models do not model a rough face
     stack = build(((rows[0][:3] + (math.inf, rows[0][4]),), above, below))
     for model in ("dipole", "multipole"):
         prof = compute_profile(stack, model=model)
@@ -228,7 +230,8 @@ FLAG_VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "1e300", "", "abc",
 @given(command=st.sampled_from(["profile", "bake", "coefficients", "reference"]),
        flag=st.sampled_from(["--melanin", "--hemoglobin", "--oxygenation", "--epidermis-mm", "--eta", "--anisotropy",
                              "--melanin-blend", "--dermis-mm", "--tolerance", "--r-mm", "--wavelengths-nm",
-                             "--blender-version", "--max-lobes", "--photons", "--seed", "--spectral-step"]),
+                             "--blender-version", "--max-lobes", "--photons", "--seed", "--spectral-step",
+                             "--roughness"]),
        value=FLAG_VALUES)
 def test_bad_flag_values_exit_2_with_one_line(command, flag, value, capsys):
     argv = [command, "--preset", "fitzpatrick_iii", flag, value, "--json"] + (["--model", "multipole"] if command == "bake" else [])

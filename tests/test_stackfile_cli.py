@@ -94,6 +94,35 @@ def test_cli_json_contract(tmp_path):
     assert out["model"] == "transport" and out["combine"] == "aware"  # the default: the best measured model
 
 
+def test_stack_file_roughness_round_trips_and_is_checked(tmp_path):
+    from multilayer_skin.addon.physics.stackfile import stack_to_dict
+
+    stack = load_stack(write(tmp_path, "roughness = 0.3\n" + GOOD))
+    assert stack.roughness == 0.3 and stack_to_dict(stack)["roughness"] == 0.3
+    for bad in ("1.5", '"rough"', "-0.2"):
+        with pytest.raises(InputError, match="roughness"):
+            load_stack(write(tmp_path, f"roughness = {bad}\n" + GOOD, "bad.toml"))
+
+
+def test_cli_roughness(tmp_path):
+    """--roughness: a stack's own smooth face by default, the rough face lets more light out (transport), the
+    multipole says it ignores it, and a value outside 0–1 is refused naming the flag."""
+    p = str(write(tmp_path, GOOD))
+    smooth = json.loads(run_cli("profile", "--stack", p, "--r-mm", "0.5", "--json").stdout)
+    rough = json.loads(run_cli("profile", "--stack", p, "--r-mm", "0.5", "--roughness", "0.4", "--json").stdout)
+    assert smooth["roughness"] == 0.0 and rough["roughness"] == 0.4
+    assert all(1.005 < r / s < 1.08 for r, s in zip(rough["R_total"], smooth["R_total"]))
+    mp = json.loads(run_cli("profile", "--stack", p, "--model", "multipole", "--r-mm", "0.5", "--roughness", "0.4",
+                            "--json").stdout)
+    assert any("roughness 0.4 ignored" in w for w in mp["warnings"])
+    for bad in ("1.5", "-0.1", "nan"):
+        res = run_cli("profile", "--stack", p, "--roughness", bad)
+        assert res.returncode == 2 and "--roughness" in res.stderr and "Traceback" not in res.stderr, bad
+    preset = json.loads(run_cli("profile", "--preset", "fitzpatrick_iii", "--model", "multipole", "--r-mm", "0.5",
+                                "--json").stdout)
+    assert preset["roughness"] == 0.4  # a skin preset's own [surface] roughness
+
+
 def test_cli_dipole_on_layers_is_error(tmp_path):
     res = run_cli("profile", "--stack", str(write(tmp_path, GOOD)), "--model", "dipole")
     assert res.returncode == 2 and "dipole" in res.stderr and "Traceback" not in res.stderr

@@ -5,6 +5,7 @@ Schema (all lengths mm, coefficients 1/mm)::
     outside_eta = 1.0            # medium above (default 1.0)
     below_eta = 1.0              # medium below the last layer (default 1.0)
     channels = ["R", "G", "B"]   # or: wavelengths_nm = [450, 550, 650]
+    roughness = 0.0              # GGX roughness of the top face, 0–1 (default 0: smooth)
 
     [[layers]]                   # one table per layer, top first
     name = "epidermis"
@@ -23,7 +24,7 @@ from typing import Any
 from ..errors import InputError, check_table, read_toml
 from .layers import Layer, Stack
 
-TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description"}
+TOP_KEYS = {"outside_eta", "below_eta", "channels", "wavelengths_nm", "layers", "name", "description", "roughness"}
 LAYER_KEYS = {"name", "thickness_mm", "eta", "sigma_a", "sigma_s_reduced", "sigma_s", "g"}
 
 
@@ -83,6 +84,7 @@ def stack_from_dict(data: dict, where: str = "stack") -> Stack:
             _number(data.get("below_eta", 1.0), "below_eta", where),
             tuple(channels) if channels else (),
             tuple(wavelengths) if wavelengths else None,
+            _number(data.get("roughness", 0.0), "roughness", where),
         )
     except InputError as exc:
         if exc.where and exc.where.startswith(where):
@@ -108,6 +110,8 @@ def stack_to_dict(stack: Stack) -> dict:
             row["g"] = layer.g.tolist()
         layers.append(row)
     out = {"outside_eta": stack.outside_eta, "below_eta": stack.below_eta, "layers": layers}
+    if stack.roughness > 0:
+        out["roughness"] = stack.roughness
     if stack.wavelengths_nm is not None:
         out["wavelengths_nm"] = list(stack.wavelengths_nm)
     elif stack.channels:
