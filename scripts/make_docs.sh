@@ -26,6 +26,6 @@ cp "$tmp"/{contact_sheet.png,contact_sheet_closeup.png,contact_sheet_terminator.
   docs/render_eevee_fitzpatrick_iii/
 .venv/bin/python scripts/eevee_lighting_check.py | grep '^BRDF only'  # the README's lighting-only numbers
 .venv/bin/python scripts/shot_budget_check.py
-.venv/bin/python scripts/skin_tone_swatches.py > docs/skin_tones.md
+.venv/bin/python scripts/skin_tone_swatches.py | grep "^|" > docs/skin_tones.md  # Blender logs its saves on stdout
 $B reference --stack tests/data/two_layer_skin.toml --photons 1000000 --r-mm 0.1,0.5,1,2,5 > docs/mc_speed.txt
 .venv/bin/python scripts/splice_readme.py
