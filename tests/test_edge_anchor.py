@@ -27,8 +27,9 @@ def edge():
 @pytest.mark.slow
 def test_monte_carlo_edge_is_what_the_transport_profile_predicts(edge):
     """Two methods for the same E(x): the Monte Carlo's and the transport profile's (per incident flux) agree within
-    1.5 % of the lit level plus 3 × the Monte Carlo's noise, at every pixel from 0.1 to 10 mm."""
-    stack = EA.rgb_stack(SKIN, BANDS)
+    1.5 % of the lit level plus 3 × the Monte Carlo's noise, at every pixel from 0.1 to 10 mm, both under the
+    rough (0.4) face the edge renders."""
+    stack = EA.rgb_stack(SKIN, BANDS, 0.4)
     prof = compute_profile(stack, model="transport")
     x, mc = edge["x_mm"], edge["mc"]
     entering = 1.0 - mc["specular"]

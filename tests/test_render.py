@@ -38,7 +38,7 @@ def test_tiny_render_job(tmp_path):
     edge = metrics["edge"]
     assert set(edge["models"]) == {"brdf", "dipole", "multipole", "default"}
     assert all(0 <= v < 2 for d in edge["models"].values() for v in d["max_difference"] + d["noise_fraction"])
-    assert edge["models"]["brdf"]["worst"] > 0.15 and edge["monte_carlo"]["photons"] >= 60_000
+    assert edge["models"]["brdf"]["worst"] > 0.15 and min(edge["monte_carlo"]["photons"]) >= 60_000  # per band
     # the reference's own noise beside every dE, region means, and the ranking they support
     assert (out / "reference_half_a.exr").is_file() and (out / "reference_half_b.exr").is_file()
     assert metrics["noise_floor"]["delta_e_mean"] >= 0
