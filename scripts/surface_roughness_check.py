@@ -1,14 +1,15 @@
 """Flat-slab albedo of the comparison's reference and product bake against the view angle and the surface roughness.
 
     ./run.sh out && .venv/bin/python scripts/surface_roughness_check.py out/metrics.json [--angles 0,30,50,70]
-        [--samples 256] [--roughness 0.4,0]
+        [--samples 256] [--roughness 0.4,0] [--monte-carlo N]
 
 A flat slab of the render's skin (its reference bands and its product bake, from the job's metrics.json) under a
 uniform white world, seen by an orthographic camera at each view angle: by reciprocity the pixel is the
 directional albedo (specular layer included). ``--grazing`` lights it from a band of sky 70–84° from the normal
 instead (a terminator's light). Prints one line per model and angle: the product bake at the job's roughness and
-the reference with its Glass boundary at each roughness (README, "Why the product bake is a few % darker than
-the reference").
+the reference with its Glass boundary at each roughness; ``--monte-carlo N`` adds the project's Monte Carlo of the
+same slab under each face (white world only), an independent check of the reference (README, "The skin's rough
+surface, and where the product still departs from the reference").
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ def main() -> int:
     ap.add_argument("--angles", default="0,30,50,70")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--roughness", default=None, help="reference glass roughness values (default: the job's, and 0)")
+    ap.add_argument("--monte-carlo", type=int, default=0, metavar="N",
+                    help="also the project's Monte Carlo of the same slab (N photons per band) at each angle and "
+                         "roughness: E(θ) + (1 − E(θ)) R(θ), the directional albedo the white world's pixel is")
     ap.add_argument("--grazing", action="store_true",
                     help="light only from a band of sky 70–84° from the normal on one side (where a terminator is "
                          "lit), instead of the whole white world")
@@ -85,7 +89,28 @@ def main() -> int:
                                     1.0, eta=skin.eta, roughness=r)
             print(f"reference      glass roughness {r:g}  {theta:4.0f}°  {np.round(albedo(rough_glass, theta), 4)}",
                   flush=True)
+            if args.monte_carlo and not args.grazing:
+                print(f"Monte Carlo    face roughness {r:g}   {theta:4.0f}°  "
+                      f"{np.round(monte_carlo_albedo(bands, skin, g, r, theta, args.monte_carlo), 4)}", flush=True)
     return 0
+
+
+def monte_carlo_albedo(bands: dict, skin, g: float, roughness: float, theta: float, photons: int) -> np.ndarray:
+    """Directional albedo of the reference's slab (its three bands' media, air above a face of GGX
+    ``roughness``) at ``theta`` degrees from the project's Monte Carlo: what the surface reflects, E(θ), plus what
+    enters and comes back out, (1 − E(θ)) R(θ) — by reciprocity the pixel of a uniform white world seen at θ."""
+    from multilayer_skin.addon.physics.layers import Layer, Stack
+    from multilayer_skin.addon.physics.montecarlo import simulate_stack
+
+    def layer(d, thickness):
+        g3 = [g] * 3
+        return Layer.create(d["sigma_a"], sigma_s=(np.array(d["sigma_s_reduced"]) / (1 - g)).tolist(), g=g3,
+                            thickness_mm=thickness, eta=skin.eta)
+
+    stack = Stack((layer(bands["epidermis"], skin.epidermis_mm), layer(bands["dermis"], float("inf"))), 1.0,
+                  skin.eta, channels=("R", "G", "B"), roughness=roughness)
+    ref = simulate_stack(stack, photons, [1.0], seed=5, incidence_deg=theta)
+    return ref.R_specular + (1.0 - ref.R_specular) * ref.R_total
 
 
 if __name__ == "__main__":

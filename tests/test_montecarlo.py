@@ -126,3 +126,48 @@ def test_photons_per_channel():
     for bad in ([3200], [3200, 8], [3200, True]):
         with pytest.raises(InputError, match="photons"):
             simulate_stack(two, bad, r)
+
+
+def _plane_albedo(omega: float, mu0: float, n: int = 200) -> float:
+    """Chandrasekhar's plane albedo of an isotropically scattering half-space without a boundary, lit at cos θ =
+    μ0: A(μ0) = 1 − H(μ0) √(1 − ω), with 1/H(μ) = √(1 − ω) + (ω/2) ∫₀¹ μ′ H(μ′) / (μ + μ′) dμ′ (iterated)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    mu, w = 0.5 * (x + 1.0), 0.5 * w
+    s = math.sqrt(1.0 - omega)
+    h = np.ones(n)
+    for _ in range(5000):
+        new = 1.0 / (s + 0.5 * omega * (w * mu * h / (mu[:, None] + mu[None, :])).sum(axis=1))
+        if np.max(np.abs(new - h)) < 1e-13:
+            break
+        h = new
+    return 1.0 - s / (s + 0.5 * omega * float((w * mu * h / (mu0 + mu)).sum()))
+
+
+@pytest.mark.parametrize("theta", [0.0, 60.0, 80.0])
+def test_oblique_beam_against_chandrasekhar(theta):
+    """An oblique beam (``incidence_deg``) on an index-matched isotropic half-space, albedo 0.9: the total
+    reflectance is Chandrasekhar's plane albedo at that incidence (0.415 at normal incidence, 0.508 at 60°, 0.601
+    at 80°: grazing light scatters out sooner), within 3 standard errors + 2e-3."""
+    half = Stack((Layer.create([0.1], sigma_s=[0.9], g=[0.0], thickness_mm=math.inf, eta=1.0),), 1.0, 1.0)
+    ref = simulate_stack(half, 160_000, [1.0], seed=8, incidence_deg=theta)
+    want = _plane_albedo(0.9, math.cos(math.radians(theta)))
+    assert ref.R_total[0] == pytest.approx(want, abs=3 * ref.R_total_se[0] + 2e-3)
+    assert ref.R_specular == pytest.approx(0.0, abs=1e-12)  # index-matched: no surface
+
+
+def test_oblique_beam_through_a_rough_face():
+    """Through a rough face (GGX 0.4, η 1.4) the beam's specular share is the rough surface's albedo at that angle,
+    and grazing light that enters is reflected back out more than normal light (a dense, weakly absorbing half-space);
+    an angle outside [0, 90) is refused."""
+    from multilayer_skin.addon.errors import InputError
+    from multilayer_skin.addon.physics.fresnel import rough_dielectric_reflectance
+
+    half = Stack((Layer.create([0.05], sigma_s=[2.0], g=[0.0], thickness_mm=math.inf, eta=1.4),), 1.0, 1.4,
+                 roughness=0.4)
+    normal = simulate_stack(half, 40_000, [1.0], seed=2)
+    grazing = simulate_stack(half, 40_000, [1.0], seed=2, incidence_deg=75.0)
+    assert grazing.R_specular == pytest.approx(rough_dielectric_reflectance(1.4, 0.4, math.cos(math.radians(75))))
+    assert grazing.R_total[0] > normal.R_total[0] + 3 * (grazing.R_total_se[0] + normal.R_total_se[0])
+    for bad in (90.0, -1.0, True):
+        with pytest.raises(InputError, match="incidence"):
+            simulate_stack(half, 1600, [1.0], incidence_deg=bad)

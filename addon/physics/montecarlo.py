@@ -79,11 +79,21 @@ def _build():
 
     @numba.njit(cache=True)
     def rough_top(ux, uy, uz, n_i, n_t, alpha):
-        """A photon inside (uz < 0) meets the rough top face (GGX α, microfacet normals from the distribution of
-        visible normals, Heitz 2018): reflected or refracted at one facet by its Fresnel factor, the outcome kept
-        with probability G₂/G₁ (height-correlated Smith), else drawn again — what the surface does with the light
-        it does not lose to shadowing. Returns (ux, uy, uz, escaped)."""
-        ox, oy, oz = -ux, -uy, -uz  # towards the medium (+z)
+        """A photon inside (uz < 0) meets the rough top face: :func:`facet_event` in the medium's frame (+z into
+        it). Returns (ux, uy, uz, escaped)."""
+        wx, wy, wz, through = facet_event(-ux, -uy, -uz, n_i, n_t, alpha)
+        if wx == 0.0 and wy == 0.0 and wz == 0.0:  # no outcome kept in 256 draws: mirror reflection
+            return ux, uy, -uz, False
+        return wx, wy, wz, through
+
+    @numba.njit(cache=True)
+    def facet_event(ox, oy, oz, n_i, n_t, alpha):
+        """Light arriving from direction ``o`` (pointing back to where it comes from, oz > 0: the surface normal
+        is +z on its side, index n_i; n_t beyond) at a rough face (GGX α, microfacet normals from the
+        distribution of visible normals, Heitz 2018): reflected or refracted at one facet by its Fresnel factor,
+        the outcome kept with probability G₂/G₁ (height-correlated Smith), else drawn again — what the surface does
+        with the light it does not lose to shadowing. Returns (wx, wy, wz, refracted), the new direction of travel
+        (wz > 0 reflected, < 0 refracted); all 0 if no outcome was kept in 256 draws."""
         lam_o = smith_lambda(oz, alpha)
         for _ in range(256):
             vx, vy, vz = alpha * ox, alpha * oy, oz
@@ -115,20 +125,37 @@ def _build():
                 wx, wy, wz = 2.0 * c * hx - ox, 2.0 * c * hy - oy, 2.0 * c * hz - oz
                 if wz <= 0.0:
                     continue
-                escaped = False
+                through = False
             else:
                 rel = n_i / n_t
                 a = rel * c - cos_t
                 wx, wy, wz = -rel * ox + a * hx, -rel * oy + a * hy, -rel * oz + a * hz
                 if wz >= 0.0:
                     continue
-                escaped = True
+                through = True
             if np.random.random() * (1.0 + lam_o + smith_lambda(abs(wz), alpha)) < 1.0 + lam_o:
-                return wx, wy, wz, escaped
-        return ux, uy, -uz, False
+                return wx, wy, wz, through
+        return 0.0, 0.0, 0.0, False
+
+    @numba.njit(cache=True)
+    def enter(sin_in, n_out, n_in, alpha):
+        """Direction in the medium (+z into it) of a photon of the beam that arrives from outside at sin θ =
+        ``sin_in`` in the x–z plane and enters: Snell through a smooth face; through a rough one, the refracted
+        outcome of :func:`facet_event` (the reflected ones are the surface's specular share, drawn again)."""
+        cos_in = math.sqrt(max(0.0, 1.0 - sin_in * sin_in))
+        if alpha <= 0.0:
+            st = n_out / n_in * sin_in
+            return st, 0.0, math.sqrt(max(0.0, 1.0 - st * st))
+        for _ in range(4096):  # the face's frame is the outside's: +z up, so the arriving light's o is (−sin, 0, cos)
+            wx, wy, wz, through = facet_event(-sin_in, 0.0, cos_in, n_out, n_in, alpha)
+            if through:
+                return wx, wy, -wz
+        st = n_out / n_in * sin_in
+        return st, 0.0, math.sqrt(max(0.0, 1.0 - st * st))
 
     @numba.njit(cache=True, parallel=True)
-    def simulate(n_photons, n_batches, seed, z_top, z_bot, mua, mus, g, n, n_above, n_below, edges, alpha_top):
+    def simulate(n_photons, n_batches, seed, z_top, z_bot, mua, mus, g, n, n_above, n_below, edges, alpha_top,
+                 sin_in):
         n_layers = mua.size
         n_bins = edges.size - 1
         R = np.zeros((n_batches, n_bins))
@@ -146,6 +173,8 @@ def _build():
                 ux = 0.0
                 uy = 0.0
                 uz = 1.0
+                if sin_in > 0.0:  # an oblique beam: the direction it enters with
+                    ux, uy, uz = enter(sin_in, n_above, n[0], alpha_top)
                 layer = 0
                 scattered = False
                 while True:
@@ -316,9 +345,12 @@ def bin_edges(r_mm) -> tuple[np.ndarray, np.ndarray]:
     return inner, r + half
 
 
-def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16) -> Reference:
+def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16,
+                   incidence_deg: float = 0.0) -> Reference:
     """Run the reference for every channel of ``stack`` and return binned profiles with standard errors.
-    ``photons``: per channel, or one count per channel (a list).
+    ``photons``: per channel, or one count per channel (a list). ``incidence_deg``: the beam's angle from the
+    normal outside (0: normal incidence); ``R_specular`` is then what the face reflects of it and the profiles stay
+    per unit flux entering (r measured from the entry point).
 
     Layers given only as σs′ are simulated with g = 0 and σs = σs′ (similarity equivalent).
     """
@@ -330,6 +362,9 @@ def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16
                          where="--photons")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**62:
         raise InputError(f"seed must be an integer in [0, 2^62), got {seed!r}", where="--seed")
+    if isinstance(incidence_deg, bool) or not (isinstance(incidence_deg, (int, float))
+                                                and 0.0 <= incidence_deg < 90.0):
+        raise InputError(f"must be an angle in [0, 90) degrees, got {incidence_deg!r}", where="incidence")
     t0 = time.perf_counter()
     r = np.asarray(r_mm, dtype=float)
     inner, outer = bin_edges(r)
@@ -340,10 +375,12 @@ def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16
     z_top = np.concatenate([[0.0], z_bot[:-1]])
     n = np.array([layer.eta for layer in L])
     notes = []
-    if stack.roughness > 0:  # what the rough face reflects of the normal beam (the rest enters along the normal)
+    specular = None  # what the face reflects of the beam, where it is not the smooth normal-incidence value
+    if stack.roughness > 0 or incidence_deg > 0:
         from .fresnel import rough_dielectric_reflectance
 
-        rough_specular = rough_dielectric_reflectance(L[0].eta / stack.outside_eta, stack.roughness)
+        specular = rough_dielectric_reflectance(L[0].eta / stack.outside_eta, stack.roughness,
+                                                math.cos(math.radians(incidence_deg)))
     if any(layer.g is None for layer in L):
         notes.append("layers given with sigma_s_reduced only are simulated with g = 0 (sigma_s = sigma_s_reduced)")
     C = stack.n_channels
@@ -356,7 +393,8 @@ def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16
         mus = np.array([layer.sigma_s_reduced[c] / (1.0 - gi) for layer, gi in zip(L, g)])
         mua = np.array([layer.sigma_a[c] for layer in L])
         Rb, Tb, tb, per, r_sp = kernel(per_channel[c], batches, seed + 7919 * c, z_top, z_bot, mua, mus, g, n,
-                                       stack.outside_eta, stack.below_eta, edges, stack.roughness**2)
+                                       stack.outside_eta, stack.below_eta, edges, stack.roughness**2,
+                                       math.sin(math.radians(incidence_deg)))
         used.append(per * batches)
         for key, arr in (("R", Rb), ("T", Tb)):
             dens = arr[:, 0::2] / per / area  # per batch, per entering photon, 1/mm²
@@ -370,6 +408,6 @@ def simulate_stack(stack: Stack, photons, r_mm, seed: int = 1, batches: int = 16
         tot["T_collimated"][c] = frac[:, 2].mean()
     return Reference(list(stack.channels), r, out["R"], out["T"], out["R_se"], out["T_se"], tot["R_total"],
                      tot["T_total"], tot["R_total_se"], tot["T_total_se"], tot["T_collimated"],
-                     float(rough_specular if stack.roughness > 0 else r_sp),
+                     float(r_sp if specular is None else specular),
                      used[0] if len(set(used)) == 1 else used,
                      seed, (time.perf_counter() - t0) * 1e3, np.column_stack([inner, outer]), notes)
