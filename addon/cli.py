@@ -126,11 +126,12 @@ def add_roughness_option(p) -> None:
 
 
 def surface_roughness(args, preset, kind: str = "skin") -> float | None:
-    """--roughness, else the preset's surface, else the skin default (None for a stack: its own)."""
+    """--roughness, else the preset's surface (a skin preset's default one included), else the skin default (None
+    for a stack: its own)."""
     from .skin.presets import DEFAULT_ROUGHNESS
 
     r = getattr(args, "roughness", None)
-    if r is None and preset is not None and preset.kind == "skin":
+    if r is None and preset is not None and (preset.kind == "skin" or "roughness" in preset.surface):
         r = preset.roughness
     if r is None:
         return DEFAULT_ROUGHNESS if kind == "skin" else None
