@@ -350,6 +350,12 @@ def test_live_update_keeps_the_map_lookups_and_tracks_every_parameter(addon, mon
     _drain(timers[1])
     rec = json.loads(s.bake_json)
     assert rec["lookups"] and rec["params"]["carotene_epidermis"] == 2.0 and s.bake_hash == parameter_hash(s)
+    s.roughness = 0.2  # the surface lets out what the bake counts: re-baked, not only the node's input set
+    assert len(timers) == 3
+    props._LAST_CHANGE[mat.name] -= 10 * props.DEBOUNCE_S
+    assert timers[2]() is None
+    _drain(timers[3])
+    assert json.loads(s.bake_json)["surface"]["roughness"] == pytest.approx(0.2)
 
 
 def test_preset_add_never_overwrites_silently_and_remove_needs_a_user_preset(addon, tmp_path, monkeypatch):

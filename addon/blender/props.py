@@ -99,8 +99,11 @@ def _on_change(self, context) -> None:
         now = self.to_params().to_dict()
     except ValueError:
         return
-    only_maps = all(k in ("melanin", "hemoglobin") or math.isclose(v, params.get(k, math.nan), rel_tol=1e-6)
-                    for k, v in now.items())
+    # the surface's roughness is physics too (what the skin lets out): a new one needs a new bake, not a node value
+    baked_rough = (baked.get("surface") or {}).get("roughness")
+    same_surface = baked_rough is None or math.isclose(self.roughness, float(baked_rough), abs_tol=1e-6)
+    only_maps = same_surface and all(k in ("melanin", "hemoglobin")
+                                     or math.isclose(v, params.get(k, math.nan), rel_tol=1e-6) for k, v in now.items())
     if node is not None and only_maps and baked.get("lookups"):
         span = baked.get("span", 2.0)
         m = _map_value(self.melanin, params.get("melanin", self.melanin), span)
@@ -248,7 +251,8 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
     match_delta_e: FloatProperty(name="Match ΔE2000", default=-1.0, options={"HIDDEN"})
     shot_plan: StringProperty(name="This Shot", default="", options={"HIDDEN"},
                               description="the last Plan This Shot readout")
-    roughness: FloatProperty(name="Roughness", description="surface specular roughness", default=0.4, min=0.0,
+    roughness: FloatProperty(name="Roughness", description="the skin surface's roughness: its highlight, and how much "
+                             "light it lets into and out of the skin (part of the bake)", default=0.4, min=0.0,
                              max=1.0, subtype="FACTOR", update=_on_change)
     tolerance: FloatProperty(name="Fit Tolerance", description="target max CDF error of the fit (fraction)",
                              default=0.03, min=0.001, max=1.0)
