@@ -34,13 +34,15 @@ class MLS_OT_plan_shot(Background, bpy.types.Operator):
     def _inputs(self, context):
         from ..addon.blender.material_bake import source_of, working_space
         from ..addon.blender.shot_plan import material_footprint
+        from ..addon.physics.models import BEST_MODEL
         from ..addon.skin.spectral_profile import ColourSettings
 
         mat = active_material(context)
         self._material = mat.name
         self._footprint = material_footprint(context.scene, context.scene.camera, mat)
         self._kind, source = source_of(mat.multilayer_skin)
-        return source, self._footprint, self.budget_de, ColourSettings(working_space=working_space())
+        return (source, self._footprint, self.budget_de, ColourSettings(working_space=working_space()), BEST_MODEL,
+                float(mat.multilayer_skin.roughness))
 
     def execute(self, context):
         from ..addon.studies.shot_budget import plan_skin

@@ -158,8 +158,8 @@ def plan_scene(scene=None, camera_name: str | None = None, budget_de: float = DE
     for mat, objects in skin_materials(scene).items():
         fp = material_footprint(scene, camera, mat, objects, depsgraph)
         kind, source = source_of(mat.multilayer_skin)
-        plan = plan_skin(source, fp, budget_de, ColourSettings(working_space=working_space())) \
-            if fp is not None and kind == "skin" else None
+        plan = plan_skin(source, fp, budget_de, ColourSettings(working_space=working_space()),
+                         roughness=float(mat.multilayer_skin.roughness)) if fp is not None and kind == "skin" else None
         row = {**plan_row(mat, fp, plan, kind), "objects": [o.name for o in objects]}
         if apply:
             apply_plan(mat, row)
