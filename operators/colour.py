@@ -14,10 +14,11 @@ import bpy
 from ..addon.blender.background import run_in_background
 from ..addon.blender.props import FREE_ITEMS, active_material, group_node, poll_skin_material
 from ..addon.skin.match import DEFAULT_FREE
+from ..addon.skin.presets import DEFAULT_ROUGHNESS
 from .background import Background, interactive
 
 
-def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str, roughness: float = 0.4,
+def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str, roughness: float = DEFAULT_ROUGHNESS,
               cancel: threading.Event | None = None):
     """(MatchResult, RGB) from ``params`` as the starting point, the skin under the material's surface ``roughness``
     (pure Python: runs in the worker thread)."""
@@ -28,7 +29,8 @@ def run_match(params, model: str, rgb, free: tuple[str, ...], working_space: str
                      roughness=roughness)
 
 
-def run_maps(params, model: str, albedo: str, out: str, working_space: str, roughness: float = 0.4) -> dict:
+def run_maps(params, model: str, albedo: str, out: str, working_space: str,
+             roughness: float = DEFAULT_ROUGHNESS) -> dict:
     """The albedo inversion for ``params`` under the material's surface ``roughness`` (pure Python: runs in the
     worker thread)."""
     from ..addon.bake.texture_maps import albedo_to_maps

@@ -10,6 +10,7 @@ from bpy_extras.io_utils import ExportHelper
 
 from ..addon.blender.background import run_in_background
 from ..addon.blender.props import active_material, poll_skin_material
+from ..addon.skin.presets import DEFAULT_ROUGHNESS
 from .background import Background, interactive
 
 
@@ -20,7 +21,7 @@ def profile_export(settings, path: str, fmt: str) -> dict:
     return write_profile(settings.to_params(), working_space(), path, fmt, float(settings.roughness))
 
 
-def write_profile(params, space: str, path: str, fmt: str, roughness: float = 0.4) -> dict:
+def write_profile(params, space: str, path: str, fmt: str, roughness: float = DEFAULT_ROUGHNESS) -> dict:
     """Compute the profile (the skin under a surface of GGX ``roughness``) and its Gaussian fit and write them (pure
     Python: runs in the worker thread)."""
     from ..addon.bake.gaussians import fit_gaussians

@@ -90,25 +90,26 @@ def main() -> int:
             print(f"reference      glass roughness {r:g}  {theta:4.0f}°  {np.round(albedo(rough_glass, theta), 4)}",
                   flush=True)
             if args.monte_carlo and not args.grazing:
-                print(f"Monte Carlo    face roughness {r:g}   {theta:4.0f}°  "
-                      f"{np.round(monte_carlo_albedo(bands, skin, g, r, theta, args.monte_carlo), 4)}", flush=True)
+                mc = monte_carlo_albedo(medium(bands["epidermis"]), medium(bands["dermis"]), skin, g, r, theta,
+                                        args.monte_carlo)
+                print(f"Monte Carlo    face roughness {r:g}   {theta:4.0f}°  {np.round(mc, 4)}", flush=True)
     return 0
 
 
-def monte_carlo_albedo(bands: dict, skin, g: float, roughness: float, theta: float, photons: int) -> np.ndarray:
-    """Directional albedo of the reference's slab (its three bands' media, air above a face of GGX
-    ``roughness``) at ``theta`` degrees from the project's Monte Carlo: what the surface reflects, E(θ), plus what
-    enters and comes back out, (1 − E(θ)) R(θ) — by reciprocity the pixel of a uniform white world seen at θ."""
+def monte_carlo_albedo(epi: dict, derm: dict, skin, g: float, roughness: float, theta: float,
+                       photons: int) -> np.ndarray:
+    """Directional albedo of the reference's slab (media ``epi`` and ``derm`` as the reference gets them: σa, σs
+    per band; air above a face of GGX ``roughness``) at ``theta`` degrees from the project's Monte Carlo: what the
+    surface reflects, E(θ), plus what enters and comes back out, (1 − E(θ)) R(θ) — by reciprocity the pixel of a
+    uniform white world seen at θ."""
     from multilayer_skin.addon.physics.layers import Layer, Stack
     from multilayer_skin.addon.physics.montecarlo import simulate_stack
 
-    def layer(d, thickness):
-        g3 = [g] * 3
-        return Layer.create(d["sigma_a"], sigma_s=(np.array(d["sigma_s_reduced"]) / (1 - g)).tolist(), g=g3,
-                            thickness_mm=thickness, eta=skin.eta)
+    def layer(m, thickness):
+        return Layer.create(m["sigma_a"], sigma_s=m["sigma_s"], g=[g] * 3, thickness_mm=thickness, eta=skin.eta)
 
-    stack = Stack((layer(bands["epidermis"], skin.epidermis_mm), layer(bands["dermis"], float("inf"))), 1.0,
-                  skin.eta, channels=("R", "G", "B"), roughness=roughness)
+    stack = Stack((layer(epi, skin.epidermis_mm), layer(derm, float("inf"))), 1.0, skin.eta, channels=("R", "G", "B"),
+                  roughness=roughness)
     ref = simulate_stack(stack, photons, [1.0], seed=5, incidence_deg=theta)
     return ref.R_specular + (1.0 - ref.R_specular) * ref.R_total
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..skin.parameters import PARAMETER_RANGES, SkinParameters
+from ..skin.presets import DEFAULT_ROUGHNESS
 from .bake import BakeResult, bake
 
 #: Octaves of variation either side of the preset (2 → ¼× … 4×).
@@ -67,7 +68,7 @@ def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int
 def _bake_like(params: SkinParameters, base: BakeResult, **bake_kw) -> BakeResult:
     """Bake with the same engines, method and number of lobes as ``base``."""
     n = max(len(base.lobes), 1)
-    bake_kw.setdefault("roughness", float(base.surface.get("roughness", 0.4)))
+    bake_kw.setdefault("roughness", float(base.surface.get("roughness", DEFAULT_ROUGHNESS)))
     return bake(params, "skin", method=_method(base), max_lobes=n, min_lobes=n, tolerance=1.0, engine=base.engine,
                 **bake_kw)
 

@@ -304,9 +304,8 @@ def layered_reference(epi: dict, derm: dict, thickness_mm: float, g: float, obje
 
     ``eta`` a number: the object itself becomes the skin's dielectric surface just above the layers (Glass BSDF of
     index ``eta`` and ``roughness``, no volume): Fresnel in and out, total internal reflection, and the specular
-    reflection of the other models. A rough surface lets 1–4 % more light out of fitzpatrick_iii at roughness 0.4
-    than the smooth exit the profile physics, the Monte Carlo and the presets' colour match assume (README,
-    ``scripts/surface_roughness_check.py``). The boundary blocks
+    reflection of the other models; the profile physics and the Monte Carlo model the same rough face
+    (``Stack.roughness``; flat slabs against both: README, ``scripts/surface_roughness_check.py``). The boundary blocks
     next-event estimation from inside, so only large lights and a bright world reach the walk
     (:func:`build_scene`). ``eta`` None: index-matched (the object is hidden). Measured on flat slabs against the
     project's Monte Carlo (tests/test_render.py).

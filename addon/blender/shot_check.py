@@ -24,6 +24,7 @@ import numpy as np
 from ..physics.models import BEST_MODEL
 from ..skin.colour_pipeline import delta_e2000
 from ..skin.parameters import SkinParameters
+from ..skin.presets import DEFAULT_ROUGHNESS
 from ..skin.spectral_profile import ColourSettings, skin_total_rgb
 from ..studies.shot_budget import DEFAULT_BUDGET_DE, plan_skin
 
@@ -93,11 +94,13 @@ def check_distances(params: SkinParameters, resolution=(96, 64), samples: int = 
         runs = [("chosen", plan["model"]), ("best", BEST_MODEL)] + ([("brdf", "brdf")] if plan["model"] != "brdf" else [])
         for label, model in runs:
             if model == "brdf":
-                mat = S.diffuse_material("BRDF", skin_total_rgb(params, settings, roughness=0.4), 0.4)
+                mat = S.diffuse_material("BRDF", skin_total_rgb(params, settings, roughness=DEFAULT_ROUGHNESS),
+                                         DEFAULT_ROUGHNESS)
             else:
                 if model not in baked:
-                    baked[model] = bake(params, "skin", max_lobes=1, model=model, settings=settings).to_json()
-                mat = S.baked_material(f"{label} {model}", baked[model], 0.4, S.MM_PER_UNIT)
+                    baked[model] = bake(params, "skin", max_lobes=1, model=model, settings=settings,
+                                        roughness=DEFAULT_ROUGHNESS).to_json()
+                mat = S.baked_material(f"{label} {model}", baked[model], DEFAULT_ROUGHNESS, S.MM_PER_UNIT)
             S.without_specular(mat)
             S.assign(mat, [head])
             images[label] = _render(sc, out / f"{name}_{label}.exr", seed=1)

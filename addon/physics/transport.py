@@ -401,9 +401,9 @@ def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, ro
     if roughness > 0.0:
         from .fresnel import rough_internal_reflectances
 
-        nodes = np.unique(np.concatenate([q.mu, [1.0]]))
-        values = dict(zip(nodes.tolist(), rough_internal_reflectances(eta, roughness, nodes).tolist()))
-        F, F0 = np.array([values[m] for m in q.mu.tolist()]), values[1.0]
+        nodes, back = np.unique(np.append(q.mu, 1.0), return_inverse=True)  # each distinct cosine once
+        values = rough_internal_reflectances(eta, roughness, nodes)[back]
+        F, F0 = values[:-1], float(values[-1])
     else:
         F = fresnel_unpolarised(q.mu, eta)
         F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])

@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..physics.models import BEST_MODEL, DEFAULT_TOLERANCE
 from ..skin.colour_pipeline import delta_e2000
 from ..skin.parameters import SkinParameters
+from ..skin.presets import DEFAULT_ROUGHNESS
 from ..skin.spectral_profile import DEFAULT_STEP_NM, ColourSettings, skin_profile, skin_total_rgb
 
 DEFAULT_BUDGET_DE = 1.0
@@ -121,7 +122,8 @@ def check_footprint(footprint_mm: tuple[float, float]) -> tuple[float, float]:
 
 
 def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_de: float = DEFAULT_BUDGET_DE,
-              settings: ColourSettings | None = None, best_model: str = BEST_MODEL, roughness: float = 0.4) -> dict:
+              settings: ColourSettings | None = None, best_model: str = BEST_MODEL,
+              roughness: float = DEFAULT_ROUGHNESS) -> dict:
     """The cheapest setting within ``budget_de`` for a skin seen at ``footprint_mm`` (lo, hi) mm per pixel, under
     a surface of GGX ``roughness`` (the bake's default; the models that treat the face as smooth pay for it)."""
     if not (budget_de > 0 and math.isfinite(budget_de)):
