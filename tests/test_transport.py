@@ -395,21 +395,27 @@ def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
         assert np.allclose(x, y, rtol=1e-12, atol=0)
 
 
-def test_sparse_frequencies_outside_the_spectra_structure_change_little(monkeypatch):
-    """Solving every lattice frequency (the second method) and only every 4th outside [0.1/L, 2σt]: R(r) within
-    0.5 % from 0.01 mm out wherever R is above 1e-5 of R(0.05 mm), and the totals identical."""
+def test_default_frequency_lattice_against_a_dense_full_one(monkeypatch):
+    """The default lattice (:data:`SETTINGS`' 8 per decade, every 4th node outside [0.1/L, 2σt], a degree-7 spline
+    in ln k) against every node of 32 per decade (the second method): R(r) within 0.5 % from 0.01 mm out wherever R
+    is above 1e-3 of R(0.05 mm) and within 1.5 % down to 1e-5 of it (measured 0.37 % at both; a cubic spline on the
+    same nodes was 41 % off in the far tail), with a third of the solves; totals identical."""
     stack = skin_stack(load_library().get("fitzpatrick_vi").skin, (420.0, 440.0, 560.0, 700.0))
     r = np.concatenate([[0.0], np.geomspace(0.005, 20.0, 120)])
-    sparse = compute_profile(stack, r, model="transport")
-    counts = [len(tr.coarse_frequencies(stack, c, 3000.0, 16, sparse)) for c in range(4) for sparse in (True, False)]
-    assert all(s < 0.75 * d for s, d in zip(counts[::2], counts[1::2]))  # the point: far fewer solves
+    default = compute_profile(stack, r, model="transport")
+    per_decade = tr.settings_for(1e-4, tr.max_anisotropy(stack))[2]
+    solves = [len(tr.coarse_frequencies(stack, c, 3000.0, per_decade)) for c in range(4)]
+    full = [len(tr.coarse_frequencies(stack, c, 3000.0, 32, sparse=False)) for c in range(4)]
+    assert all(s < 0.4 * f for s, f in zip(solves, full))  # the point: far fewer solves
     tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+    monkeypatch.setattr(tr, "SETTINGS", ((1e-5, 4, 6, 32),) + tr.SETTINGS[1:])
     monkeypatch.setattr(tr, "SPARSE_EVERY", 1)
     dense = compute_profile(stack, r, model="transport")
     ref = dense.R[:, np.searchsorted(r, 0.05)][:, None]
-    keep = (r[None, :] >= 0.01) & (dense.R > 1e-5 * ref)
-    assert np.max(np.abs(sparse.R[keep] / dense.R[keep] - 1)) < 0.005
-    assert np.array_equal(sparse.R_total, dense.R_total)
+    for level, bound in ((1e-3, 0.005), (1e-5, 0.015)):
+        keep = (r[None, :] >= 0.01) & (dense.R > level * ref)
+        assert np.max(np.abs(default.R[keep] / dense.R[keep] - 1)) < bound
+    assert np.array_equal(default.R_total, dense.R_total)
 
 
 def test_totals_sweep_against_adding_doubling():

@@ -61,12 +61,15 @@ from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
 #: (tolerance floor, N_μ polar nodes per hemisphere, N_φ azimuth nodes on [0, π], spatial frequencies per decade
-#: at which the transport is solved, a cubic spline in ln k between): the first row whose floor is ≤ the requested
-#: tolerance. The totals come from :func:`converged_totals` at every row; against 8 × 10 on fitzpatrick_i/iii/vi
-#: at 21 wavelengths (README "Physics", transport) 4 × 6 shapes R(r) within 1.1 % from 0.05 mm to 2ℓ of the
-#: dermis and 1 % beyond (~25 ms per wavelength on one core), 6 × 8 within 1 % (~3.5× the time), 8 × 10 ~26×.
-#: 8 frequencies per decade left the darkest preset's far tail (R ~ 1e-4 of its peak) ringing; 12 were 3–25 % off.
-SETTINGS = ((1e-5, 4, 6, 16), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
+#: at which the transport is solved, a degree-7 spline in ln k between (:func:`spectrum_interpolant`)): the first row
+#: whose floor is ≤ the requested tolerance. The totals come from :func:`converged_totals` at every row; against
+#: 8 × 10 on fitzpatrick_i/iii/vi at 21 wavelengths (README "Physics", transport) 4 × 6 shapes R(r) within 1.1 %
+#: from 0.05 mm to 2ℓ of the dermis and 1 % beyond, 6 × 8 within 1 % (~3.5× the time), 8 × 10 ~26×.
+#: The default row's 8 per decade: against 32 per decade on every lattice node (all six Fitzpatrick presets, 21
+#: wavelengths) R(r) within 0.24 % from 0.05 mm out where R is above 10⁻³ of R(0.05 mm) and within 0.85 % down to
+#: 10⁻⁵, with 30 solves per wavelength where 16 per decade and a cubic spline took 56 for 0.15 % and 0.83 %
+#: (a cubic spline at 8 per decade was 28 % off in the darkest preset's far tail; 6 per decade with degree 7, 8 %).
+SETTINGS = ((1e-5, 4, 6, 8), (1e-7, 6, 8, 16), (0.0, 8, 10, 24))
 
 
 #: N_μ of the azimuth-averaged solve (:func:`converged_totals`) that gives the totals at each angular setting
@@ -742,14 +745,12 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     """(R̂_ms, T̂) on ``k`` (C, K), T_collimated and R_collimated (C,); k[0] must be 0.
 
     The transport is solved on each channel's :func:`coarse_frequencies` and interpolated
-    (cubic spline in ln k; ∝ k² below the first frequency, where the spectra
+    (:func:`spectrum_interpolant` in ln k; ∝ k² below the first frequency, where the spectra
     are flat), then scaled to the totals of :func:`converged_totals` (the angular setting decides the shape; its
     0.5–0.8 % error in the totals on skin was most of its 2–3.5 % error in R(r) far from the entry point).
     R̂_ms leaves out the top layer's single scattering (added exactly in r by the caller). Per-channel results
     are cached, so a second call for the same stack (a finer radial grid) costs nothing.
     """
-    from scipy.interpolate import CubicSpline
-
     if len({layer.eta for layer in stack.layers}) > 1:
         raise InputError("the transport model needs one refractive index for all layers (use --model pbd)",
                          where="--model transport")
@@ -780,10 +781,28 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
             continue
         low = k < kc[1]
         for out, f in ((R, ms), (T, tt)):
-            spline = CubicSpline(np.log(kc[1:]), f[1:])
+            spline = spectrum_interpolant(np.log(kc[1:]), f[1:])
             out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
     return R, T, coll, r_coll
+
+
+#: Degree of the spline through the solved frequencies (in ln k).
+SPLINE_DEGREE = 7
+
+
+def spectrum_interpolant(ln_k: np.ndarray, values: np.ndarray):
+    """Interpolating B-spline of degree :data:`SPLINE_DEGREE` (lower, odd, where there are fewer nodes) in ln k.
+
+    The spectra are analytic in ln k with their nearest singularities about π/2 off the real axis (k = ±i/L, the
+    diffusion poles), far compared with the lattice spacing, so a high degree converges fast: at 8 nodes per decade
+    degree 7 was within 0.24 % in R(r) where a cubic was 0.3 % off near the entry point and 28 % in the far tail
+    (:data:`SETTINGS`)."""
+    from scipy.interpolate import make_interp_spline
+
+    degree = min(SPLINE_DEGREE, ln_k.size - 1)
+    degree -= 1 - degree % 2  # odd: the not-a-knot-like knots of an interpolating spline sit on the nodes
+    return make_interp_spline(ln_k, values, k=max(degree, 1))
 
 
 def _setting_order(stack: Stack, tolerance: float) -> int:
