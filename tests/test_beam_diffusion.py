@@ -201,3 +201,27 @@ def test_totals_only_energy_guard_is_a_warning():
         warnings.simplefilter("ignore", EnergyGuardWarning)
         prof = compute_profile(stack, model="pbd")
     assert any("R + T exceeded 1" in w for w in prof.warnings)
+
+
+@pytest.mark.parametrize("case", [
+    (0.5, 40.0, 0.8, 1.4, 0.1, 0.5 + 40.0 * (1 - 0.8**8), 0.4),  # a skin epidermis, δ-M σt*, rough face
+    (0.05, 20.0, 0.8, 1.4, math.inf, None, 0.4),  # a dermis half-space under a rough face
+    (0.05, 20.0, 0.0, 1.4, math.inf, None, 0.0),  # smooth face, thick: interpolated
+    (1.0, 1.0, 0.0, 1.0, 0.5, None, 0.0),  # η = 1
+    (0.01, 100.0, 0.95, 1.4, 0.001, None, 0.8),  # a film far thinner than a mean free path
+    (0.1, 0.9, 0.0, 1.4, 2.0, None, 0.0),  # smooth face, thin: zero beyond the cut, evaluated exactly
+])
+def test_fast_single_scattering_matches_a_finer_quadrature(case):
+    """The interpolated once-scattered R(r) against the exact integral with twice the Gauss nodes (n = 96, the
+    second method) at 2000 radii from 1e-7 to 80 mean free paths: within 5e-4 wherever R_ss is above 1e-6 of its
+    value at one mean free path (measured ≤ 2.6e-4, as close as the 48-node integral it interpolates: ≤ 3.2e-4), 0
+    beyond 60 mean free paths, and never negative."""
+    sa, ss, g, eta, d, st, rough = case
+    sigma_t = sa + ss if st is None else st
+    r = np.geomspace(1e-7 / sigma_t, 80.0 / sigma_t, 2000)
+    fast = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
+    fine = bd.single_scattering(sa, ss, g, eta, d, r, n=96, sigma_t=st, roughness=rough)
+    ref = bd.single_scattering(sa, ss, g, eta, d, np.array([1.0 / sigma_t]), n=96, sigma_t=st, roughness=rough)[0]
+    keep = fine > 1e-6 * ref
+    assert np.max(np.abs(fast[keep] / fine[keep] - 1.0)) < 5e-4
+    assert np.all(fast >= 0.0) and np.all(fast[r * sigma_t >= 60.0] == 0.0)

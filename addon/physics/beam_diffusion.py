@@ -397,6 +397,68 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     return out
 
 
+#: Nodes per decade of x = σt r, over :data:`SS_TABLE_RANGE`, at which :func:`single_scattering_fast` evaluates
+#: :func:`single_scattering` exactly before interpolating: against the exact values at 2000 radii (skin presets,
+#: smooth and rough faces, thin films and half-spaces; tests) within 2e-5 relative where R_ss is above 1e-12 of
+#: its value at one mean free path (16 per decade: 4e-4).
+SS_PER_DECADE = 32
+SS_TABLE_RANGE = (1e-6, 59.5)
+
+
+@lru_cache(maxsize=256)
+def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
+                             sigma_t: float | None, roughness: float):
+    """(ln r nodes, pieces) for :func:`single_scattering_fast`: ln(r R_ss) as cubic splines in ln r, one piece on
+    each side of r_cut = d/√(η² − 1) (a smooth face: beyond it the film's once-scattered light is totally
+    internally reflected, a kink); None where R_ss is 0 at a node (it cannot be interpolated in the log): beyond
+    r_cut under a smooth face, or anywhere for a non-scattering layer."""
+    from scipy.interpolate import CubicSpline
+
+    st = sigma_a + sigma_s if sigma_t is None else sigma_t
+    lo, hi = (math.log10(x / st) for x in SS_TABLE_RANGE)
+    r = np.logspace(lo, hi, int(math.ceil((hi - lo) * SS_PER_DECADE)) + 1)
+    cut = thickness_mm / math.sqrt(eta * eta - 1.0) if eta > 1.0 and math.isfinite(thickness_mm) else math.inf
+    if roughness <= 0.0 and cut < r[-1]:
+        return None
+    if r[0] < cut < r[-1]:
+        r = np.unique(np.append(r, cut))
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
+    if np.any(f <= 0.0):
+        return None
+    ln_r, ln_rf = np.log(r), np.log(r * f)
+    if not math.isfinite(cut) or not r[0] < cut < r[-1]:
+        return ln_r, [(ln_r[-1], CubicSpline(ln_r, ln_rf))]
+    j = int(np.searchsorted(r, cut))
+    return ln_r, [(ln_r[j], CubicSpline(ln_r[:j + 1], ln_rf[:j + 1])), (ln_r[-1], CubicSpline(ln_r[j:], ln_rf[j:]))]
+
+
+def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
+                           r_mm: np.ndarray, sigma_t: float | None = None, roughness: float = 0.0) -> np.ndarray:
+    """:func:`single_scattering` at any number of radii for the cost of :data:`SS_PER_DECADE` exact evaluations per
+    decade (cached per layer): ln(r R_ss) is smooth in ln r (R_ss ∝ 1/r near the entry point, an exponential
+    decay far out), so it is interpolated between exact nodes from 10⁻⁶ to 60 mean free paths; inside, the 1/r
+    law; beyond, 0 (the exact function stops at 60, below e^{−59} of the light). Exact evaluation where R_ss
+    vanishes at a node."""
+    r = np.asarray(r_mm, dtype=float)
+    table = _single_scattering_table(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
+    if table is None:
+        return single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
+    ln_r, pieces = table
+    out = np.zeros(r.shape)
+    live = (r > 0) & (r <= math.exp(ln_r[-1]))
+    x = np.log(r[live])
+    ln_rf = np.empty(x.shape)
+    start = -math.inf
+    for end, spline in pieces:
+        sel = (x > start) & (x <= end)
+        ln_rf[sel] = spline(x[sel])
+        start = end
+    inner = x <= ln_r[0]  # R_ss ∝ 1/r there: r R_ss constant
+    ln_rf[inner] = pieces[0][1](ln_r[0])
+    out[live] = np.exp(ln_rf - x)
+    return out
+
+
 @lru_cache(maxsize=8)
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss–Legendre nodes and weights on [−1, 1] (computed once per n)."""

@@ -204,9 +204,10 @@ class BeamDiffusion(ProfileModel):
         return single_scattering_totals(stack)
 
     def clear_caches(self):
-        from .beam_diffusion import single_scattering_total
+        from .beam_diffusion import _single_scattering_table, single_scattering_total
 
         single_scattering_total.cache_clear()
+        _single_scattering_table.cache_clear()
 
 
 class BeamDiffusionAD(_AddingDoublingTotals, BeamDiffusion):
@@ -264,7 +265,7 @@ class Transport(ProfileModel):
         return ss_totals(stack, tolerance)
 
     def clear_caches(self):
-        from .beam_diffusion import single_scattering_total
+        from .beam_diffusion import _single_scattering_table, single_scattering_total
         from .transport import _channel_cached, _phases, _totals_slab, clear_layer_cache
 
         _channel_cached.cache_clear()
@@ -272,6 +273,7 @@ class Transport(ProfileModel):
         _totals_slab.cache_clear()
         _phases.cache_clear()
         single_scattering_total.cache_clear()
+        _single_scattering_table.cache_clear()
 
 
 #: Every model by name, in the order the CLI lists them.

@@ -35,7 +35,7 @@ series is kept to the order the product quadrature carries
 (:func:`legendre_order`), and the forward peak g^{order+1} stays in the beam. The once-scattered
 light of the top layer is then replaced by its exact value with the real
 Henyey–Greenstein phase function (Nakajima & Tanaka 1988), evaluated in r by
-:func:`.beam_diffusion.single_scattering`. The spectra returned here are the
+:func:`.beam_diffusion.single_scattering_fast`. The spectra returned here are the
 multiply scattered part only.
 
 Units: mm, 1/mm. All layers must share one refractive index (no refraction
@@ -54,7 +54,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputError
-from .beam_diffusion import single_scattering, single_scattering_total
+from .beam_diffusion import single_scattering_fast, single_scattering_total
 from .blas import one_blas_thread
 from .discrete_ordinates import slab_operators
 from .fresnel import fresnel_unpolarised
@@ -830,7 +830,7 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
     out, order = [], _setting_order(stack, tolerance)
     for c in range(stack.n_channels):
         sa, ss, g, eta, d, st, rough = _top_single_scattering(stack, c, order)
-        out.append(single_scattering(sa, ss, g, eta, d, r_mm, sigma_t=st, roughness=rough))
+        out.append(single_scattering_fast(sa, ss, g, eta, d, r_mm, sigma_t=st, roughness=rough))
     return np.array(out)
 
 
