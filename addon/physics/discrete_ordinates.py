@@ -32,6 +32,28 @@ def _solve_right(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.linalg.solve(np.swapaxes(A, -1, -2), np.swapaxes(B, -1, -2)), -1, -2)
 
 
+def _real_mode_basis(lam2: np.ndarray, lam: np.ndarray):
+    """A map taking mode matrices (K, N, modes) to a real basis of the same modes, or None where there is none.
+
+    The generator is real, so its modes are real or come in complex-conjugate pairs (LAPACK returns a pair's two
+    columns side by side, the one with positive imaginary part first, the second its exact conjugate). Every
+    operator below is a product like Q P⁻¹ in which a change of the modes' basis cancels, so each pair's columns
+    (c, c̄) can be replaced by (Re c, Im c): the inverses and products then run in real arithmetic (~4× cheaper
+    than complex). None where a real λ² has a non-real root (λ² < 0: a mode that does not decay), which has no
+    such partner."""
+    second = np.zeros(lam2.shape, dtype=bool)
+    second[:, 1:] = lam2.imag[:, :-1] > 0.0  # the conjugate partner of the column before it
+    lone = (lam2.imag == 0.0) & (lam.imag != 0.0)
+    if np.any(lone):
+        return None
+
+    def real(X: np.ndarray) -> np.ndarray:
+        partner = np.roll(X, 1, axis=-1)  # column j − 1 at j
+        return np.where(second[:, None, :], partner.imag, X.real)
+
+    return real
+
+
 def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t: float,
                    thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(R, T, u, d) of a slab lit from the top (the same from the bottom by symmetry); ``inf`` for a half-space.
@@ -46,6 +68,7 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     lam = np.sqrt(lam2.astype(complex))  # principal root: Re λ ≥ 0, the modes decaying into the slab
     y = lam[:, None, :] * (np.linalg.inv(plus) @ x)
     P, Q = 0.5 * (x + y), 0.5 * (x - y)  # downward and upward radiance of each mode at its own face
+    real = _real_mode_basis(lam2, lam)
     # the beam: particular solution Z e^{−σt z} (off resonance), then the modes that cancel it at the faces
     # (per frequency, so that each frequency's result does not depend on which others are solved with it)
     gap = np.min(np.abs(lam2 - sigma_t * sigma_t), axis=-1)
@@ -57,6 +80,8 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum[None]) / s
     z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
     if math.isinf(thickness_mm):  # only the modes decaying from the top: L⁻ = R L⁺ at the face
+        if real is not None:
+            P, Q = real(P), real(Q)
         R = _solve_right(P, Q)
         u = z_up - np.einsum("kij,kj->ki", R, z_down)
         return R.real, np.zeros_like(R.real), u.real, np.zeros_like(u.real)
@@ -66,6 +91,8 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     # the slab is optically thick): c⁺ = (A⁺ + B) x_top − B x_bot, c⁻ = −B x_top + (A⁺ + B) x_bot.
     decay = np.exp(-lam * thickness_mm)
     PD, QD = P * decay[:, None, :], Q * decay[:, None, :]
+    if real is not None:
+        P, Q, PD, QD = real(P), real(Q), real(PD), real(QD)
     a_plus = np.linalg.inv(P + QD)
     B = a_plus @ QD @ np.linalg.inv(P - QD)
     keep = a_plus + B
