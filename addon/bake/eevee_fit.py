@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize
 
 from ..physics.edge_response import edge_exitance
 from .eevee_model import EeveeResponse
@@ -40,12 +39,29 @@ class EeveeFit:
     fitted_edge: np.ndarray  # (3, 2 N_POINTS)
 
 
+#: Distances into the shadow :func:`tail_distance` chooses from, and the stride of its first, coarse pass.
+TAIL_PROBES, TAIL_STRIDE = 400, 16
+
+
 def tail_distance(r_mm: np.ndarray, R: np.ndarray, R_total: np.ndarray) -> np.ndarray:
-    """Per channel, the distance (mm) into the shadow where the target's edge still holds ``TAIL`` of its light."""
-    probe = -np.geomspace(1e-4, max(float(r_mm[-1]), 1e-3), 400)[::-1]  # shadow side, far to near
-    E = edge_exitance(r_mm, R, R_total, probe) / R_total[:, None]
-    return np.array([float(-probe[np.argmax(row >= TAIL)]) if np.any(row >= TAIL) else float(-probe[-1])
-                     for row in E])
+    """Per channel, the farthest of :data:`TAIL_PROBES` log-spaced distances (mm) into the shadow at which the
+    target's edge still holds ``TAIL`` of its light. The shadow side's E(−d) falls monotonically with d (R ≥ 0),
+    so every :data:`TAIL_STRIDE`-th probe brackets the answer and only that bracket's probes are evaluated: the
+    same distance as scanning them all, for a tenth of the edge integrals."""
+    probe = -np.geomspace(1e-4, max(float(r_mm[-1]), 1e-3), TAIL_PROBES)[::-1]  # shadow side, far to near
+    coarse = np.arange(0, probe.size, TAIL_STRIDE)
+    E = edge_exitance(r_mm, R, R_total, probe[coarse]) / R_total[:, None]
+    out = []
+    for c, row in enumerate(E):
+        if not np.any(row >= TAIL):
+            out.append(float(-probe[-1]))
+            continue
+        j = int(np.argmax(row >= TAIL))
+        lo = int(coarse[j - 1]) + 1 if j > 0 else 0  # the probes between the last coarse miss and the first hit
+        fine = np.arange(lo, int(coarse[j]) + 1)
+        e = edge_exitance(r_mm, R[c:c + 1], R_total[c:c + 1], probe[fine])[0] / R_total[c]
+        out.append(float(-probe[fine[int(np.argmax(e >= TAIL))]]))
+    return np.array(out)
 
 
 def comparison_points(far_mm: float, x_min_mm: float = 0.0) -> np.ndarray:
@@ -82,14 +98,16 @@ def fit_eevee(resp: EeveeResponse, r_mm: np.ndarray, R: np.ndarray, R_total: np.
 def _best_radius(resp: EeveeResponse, T: float, rho: float, x: np.ndarray, target: np.ndarray,
                  near: float | None = None) -> float:
     """The Radius (mm) whose edge T · S(x / r; ρ) is nearest ``target`` in the largest difference: a scan of
-    10⁻³–10³ mm (or of near/2–2·near, a second pass's), then a bounded refinement around its best."""
-    def err(log_r):
-        return float(np.max(np.abs(T * resp.shape_at(rho, x / np.exp(log_r)) - target)))
+    10⁻³–10³ mm (or of near/2–2·near, a second pass's), then two finer scans around the best (32 and 64 steps per
+    step before: 1/1024 of the first scan's step in ln r, ~6e-5 at 241 points)."""
+    def worst(log_r: np.ndarray) -> np.ndarray:
+        edges = T * resp.shape_at(rho, (x[None, :] / np.exp(log_r)[:, None]).ravel()).reshape(log_r.size, x.size)
+        return np.max(np.abs(edges - target[None, :]), axis=1)
 
     grid = (np.linspace(np.log(1e-3), np.log(1e3), 241) if near is None
             else np.linspace(np.log(0.5 * near), np.log(2.0 * near), 29))
-    scan = T * resp.shape_at(rho, (x[None, :] / np.exp(grid)[:, None]).ravel()).reshape(grid.size, x.size)
-    i = int(np.argmin(np.max(np.abs(scan - target[None, :]), axis=1)))
-    res = optimize.minimize_scalar(err, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
-                                   method="bounded", options={"xatol": 1e-4})
-    return float(np.exp(res.x))
+    best, step = float(grid[int(np.argmin(worst(grid)))]), float(grid[1] - grid[0])
+    for n in (32, 64):
+        fine = np.clip(np.linspace(best - step, best + step, n + 1), grid[0], grid[-1])
+        best, step = float(fine[int(np.argmin(worst(fine)))]), 2.0 * step / n
+    return float(np.exp(best))
