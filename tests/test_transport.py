@@ -362,7 +362,8 @@ def test_totals_at_the_default_setting_are_converged(albedo, g, d):
 
 
 def test_worker_threads_change_nothing(monkeypatch):
-    """The per-wavelength solves on worker threads give exactly the serial result, in order."""
+    """The solves split over worker threads give the serial result to round-off, in order (the threads solve other
+    batches of channels and frequencies, and a batch's products may round differently in the last bit)."""
     stack = skin_stack(load_library().get("fitzpatrick_v").skin, (450.0, 550.0, 650.0, 750.0))
     k = np.concatenate([[0.0], np.geomspace(0.01, 100.0, 20)])
     tr._channel_cached.cache_clear()
@@ -371,7 +372,7 @@ def test_worker_threads_change_nothing(monkeypatch):
     monkeypatch.setattr(tr, "MAX_WORKERS", 1)
     serial = tr.transport_spectra(stack, k)
     for a, b in zip(threaded, serial):
-        assert np.array_equal(a, b)
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-15)
 
 
 def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
@@ -382,8 +383,8 @@ def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
     a, b = skin_stack(params, lam), skin_stack(params.replace(melanin=2 * params.melanin), lam)
     k = np.concatenate([[0.0], np.geomspace(0.01, 300.0, 30)])
     calls = []
-    real_slab = tr.slab
-    monkeypatch.setattr(tr, "slab", lambda kk, *args: calls.append(args[-1]) or real_slab(kk, *args))
+    real_slab = tr._slab_elements
+    monkeypatch.setattr(tr, "_slab_elements", lambda kk, *args: calls.append(args[-1]) or real_slab(kk, *args))
     tr._channel_cached.cache_clear(), tr.clear_layer_cache()
     tr.transport_spectra(a, k)
     calls.clear()

@@ -32,56 +32,61 @@ def _solve_right(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.linalg.solve(np.swapaxes(A, -1, -2), np.swapaxes(B, -1, -2)), -1, -2)
 
 
-def _real_mode_basis(lam2: np.ndarray, lam: np.ndarray):
-    """A map taking mode matrices (K, N, modes) to a real basis of the same modes, or None where there is none.
+def _mode_arithmetic(lam2: np.ndarray, lam: np.ndarray, x: np.ndarray):
+    """(X, rot): the modes ``x`` (K, N, modes) in the basis the operators are formed in, and rot(M, z), the matrix
+    M diag(z) of a per-mode factor z (K, modes) in that basis.
 
     The generator is real, so its modes are real or come in complex-conjugate pairs (LAPACK returns a pair's two
     columns side by side, the one with positive imaginary part first, the second its exact conjugate). Every
     operator below is a product like Q P⁻¹ in which a change of the modes' basis cancels, so each pair's columns
-    (c, c̄) can be replaced by (Re c, Im c): the inverses and products then run in real arithmetic (~4× cheaper
-    than complex). None where a real λ² has a non-real root (λ² < 0: a mode that does not decay), which has no
-    such partner."""
-    second = np.zeros(lam2.shape, dtype=bool)
-    second[:, 1:] = lam2.imag[:, :-1] > 0.0  # the conjugate partner of the column before it
-    lone = (lam2.imag == 0.0) & (lam.imag != 0.0)
-    if np.any(lone):
-        return None
+    (c, c̄) are replaced by (Re c, Im c), and a factor (z, z̄) on them becomes the 2 × 2 rotation-scaling
+    [[Re z, Im z], [−Im z, Re z]]: M diag(z) = M Re z − M_swapped Im z, with each pair's two columns swapped in
+    M_swapped. The inverses and products then run in real arithmetic (~4× cheaper). Complex arithmetic where a
+    real λ² has a non-real root (λ² < 0: a mode that does not decay), which has no such partner."""
+    if np.any((lam2.imag == 0.0) & (lam.imag != 0.0)):
+        return x, lambda M, z: M * z[:, None, :]
+    first = lam2.imag > 0.0
+    second = np.zeros_like(first)
+    second[:, 1:] = first[:, :-1]
+    partner = np.broadcast_to(np.arange(lam2.shape[-1]), lam2.shape) + first - second
 
-    def real(X: np.ndarray) -> np.ndarray:
-        partner = np.roll(X, 1, axis=-1)  # column j − 1 at j
-        return np.where(second[:, None, :], partner.imag, X.real)
+    def rot(M: np.ndarray, z: np.ndarray) -> np.ndarray:
+        swapped = np.take_along_axis(M, partner[:, None, :], axis=2)
+        return M * z.real[:, None, :] - swapped * z.imag[:, None, :]
 
-    return real
+    return np.where(second[:, None, :], -x.imag, x.real), rot
 
 
-def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t: float,
+def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t,
                    thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(R, T, u, d) of a slab lit from the top (the same from the bottom by symmetry); ``inf`` for a half-space.
 
     ``alpha`` (K, N, N), ``beta`` (N, N) or (K, N, N): the generator above in a basis where it is real.
-    ``m_down``, ``m_up`` (N,): σs p(beam → direction)/μ for a unit-flux normal beam. R, T (K, N, N) map incident
-    to leaving radiance (T with the unscattered diagonal); u, d (K, N): radiance leaving the top and the bottom
-    for the beam, which is attenuated as e^{−σt z} (1/mm).
+    ``m_down``, ``m_up`` (N,) or (K, N): σs p(beam → direction)/μ for a unit-flux normal beam; ``sigma_t`` a
+    float or (K,): the beam's extinction (1/mm). Each of the K problems may be another medium (a batch of
+    channels and frequencies). R, T (K, N, N) map incident to leaving radiance (T with the unscattered
+    diagonal); u, d (K, N): radiance leaving the top and the bottom for the beam, which is attenuated as
+    e^{−σt z} (1/mm).
     """
     plus, minus = alpha + beta, alpha - beta
     lam2, x = np.linalg.eig(plus @ minus)
     lam = np.sqrt(lam2.astype(complex))  # principal root: Re λ ≥ 0, the modes decaying into the slab
-    y = lam[:, None, :] * (np.linalg.inv(plus) @ x)
+    x, rot = _mode_arithmetic(lam2, lam, x)
+    y = rot(np.linalg.inv(plus) @ x, lam)
     P, Q = 0.5 * (x + y), 0.5 * (x - y)  # downward and upward radiance of each mode at its own face
-    real = _real_mode_basis(lam2, lam)
     # the beam: particular solution Z e^{−σt z} (off resonance), then the modes that cancel it at the faces
     # (per frequency, so that each frequency's result does not depend on which others are solved with it)
-    gap = np.min(np.abs(lam2 - sigma_t * sigma_t), axis=-1)
-    s = np.where(gap < RESONANCE * sigma_t * sigma_t, sigma_t * (1.0 + 10 * RESONANCE), sigma_t)[:, None]
+    st = np.broadcast_to(np.asarray(sigma_t, dtype=float), lam2.shape[:1])
+    gap = np.min(np.abs(lam2 - (st * st)[:, None]), axis=-1)
+    s = np.where(gap < RESONANCE * st * st, st * (1.0 + 10 * RESONANCE), st)[:, None]
     N = alpha.shape[-1]
-    m_sum, m_diff = m_down + m_up, m_down - m_up
-    rhs = np.einsum("kij,j->ki", plus, m_sum) + s * m_diff[None]
+    m_sum = np.broadcast_to(m_down + m_up, (lam2.shape[0], N))
+    m_diff = np.broadcast_to(m_down - m_up, (lam2.shape[0], N))
+    rhs = np.einsum("kij,kj->ki", plus, m_sum) + s * m_diff
     z_x = np.linalg.solve(plus @ minus - (s * s)[..., None] * np.eye(N)[None], rhs[..., None])[..., 0]
-    z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum[None]) / s
+    z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum) / s
     z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
     if math.isinf(thickness_mm):  # only the modes decaying from the top: L⁻ = R L⁺ at the face
-        if real is not None:
-            P, Q = real(P), real(Q)
         R = _solve_right(P, Q)
         u = z_up - np.einsum("kij,kj->ki", R, z_down)
         return R.real, np.zeros_like(R.real), u.real, np.zeros_like(u.real)
@@ -90,9 +95,7 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     # A± = (P ± QD)⁻¹ and B = A⁺ Q D A⁻ (= ½(A⁻ − A⁺), formed without that difference, which loses everything once
     # the slab is optically thick): c⁺ = (A⁺ + B) x_top − B x_bot, c⁻ = −B x_top + (A⁺ + B) x_bot.
     decay = np.exp(-lam * thickness_mm)
-    PD, QD = P * decay[:, None, :], Q * decay[:, None, :]
-    if real is not None:
-        P, Q, PD, QD = real(P), real(Q), real(PD), real(QD)
+    PD, QD = rot(P, decay), rot(Q, decay)
     a_plus = np.linalg.inv(P + QD)
     B = a_plus @ QD @ np.linalg.inv(P - QD)
     keep = a_plus + B

@@ -266,11 +266,11 @@ class Transport(ProfileModel):
 
     def clear_caches(self):
         from .beam_diffusion import _single_scattering_table, single_scattering_total
-        from .transport import _channel_cached, _phases, _totals_slab, clear_layer_cache
+        from .transport import _channel_cached, _phases, _scattering_of, clear_layer_cache
 
         _channel_cached.cache_clear()
         clear_layer_cache()
-        _totals_slab.cache_clear()
+        _scattering_of.cache_clear()
         _phases.cache_clear()
         single_scattering_total.cache_clear()
         _single_scattering_table.cache_clear()

@@ -258,18 +258,19 @@ def _reciprocal_scaling(P: np.ndarray, w: np.ndarray, tol: float = 1e-14, max_it
 
 @dataclass
 class Slab:
-    """Transport operators of a homogeneous slab, per k (leading axis), lit from either face (symmetric).
+    """Transport operators of a homogeneous slab, per element (leading axis: a frequency, or a channel and a
+    frequency), lit from either face (symmetric).
 
     R, T: (K, N, N) radiance → radiance (quadrature weights included); T holds the
     unscattered diagonal. u, d: (K, N) radiance leaving the top (up) and the bottom
-    (down) for a unit-flux normal beam entering the top; e: the beam left at the bottom.
+    (down) for a unit-flux normal beam entering the top; e (K,): the beam left at the bottom.
     """
 
     R: np.ndarray
     T: np.ndarray
     u: np.ndarray
     d: np.ndarray
-    e: float
+    e: np.ndarray
 
 
 def _one_minus_exp_over(x: np.ndarray, dz: float) -> np.ndarray:
@@ -286,83 +287,136 @@ def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("kij,kj->ki", A, v)
 
 
-def eigen_slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
-    """:func:`slab` from the eigenmodes of the discrete-ordinates equations (:mod:`.discrete_ordinates`)."""
+def _streaming_of(q: Quadrature) -> tuple[np.ndarray, np.ndarray]:
+    """(1/μ, i sx/μ per unit k) in the real basis (N, N): the extinction and transverse parts of the generator."""
+    V = real_basis(q.n_mu, q.n_phi)
+    return ((V.conj().T @ np.diag(1.0 / q.mu) @ V).real, (V.conj().T @ np.diag(1j * q.sx / q.mu) @ V).real)
+
+
+@lru_cache(maxsize=32)
+def _streaming(n_mu: int, n_phi: int, mu_c) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_streaming_of` the quadrature (n_μ, n_φ, μ_c) (cached)."""
+    return _streaming_of(quadrature(n_mu, n_phi, mu_c))
+
+
+def _scattering_operators(phases, q: Quadrature) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per unit σs, in the real basis: (P_same W/μ, P_opp W/μ, beam → down /μ, beam → up /μ)."""
     same, opp, b_same, b_opp = phases
     V = real_basis(q.n_mu, q.n_phi)
-    scatter = sigma_s * (same * q.w[None, :] / q.mu[:, None])
-    alpha0 = (V.conj().T @ (np.diag(sigma_t / q.mu) - scatter) @ V).real
-    transverse = (V.conj().T @ np.diag(1j * q.sx / q.mu) @ V).real  # the i k sx / μ term per unit k
-    alpha = alpha0[None] + np.asarray(k, dtype=float)[:, None, None] * transverse[None]
-    beta = (V.conj().T @ (sigma_s * (opp * q.w[None, :] / q.mu[:, None])) @ V).real
-    m_down = (sigma_s * b_same / q.mu) @ V.conj()
-    m_up = (sigma_s * b_opp / q.mu) @ V.conj()
-    R, T, u, d = slab_operators(alpha, beta, m_down.real, m_up.real, sigma_t, thickness_mm)
-    e = 0.0 if math.isinf(thickness_mm) else math.exp(-sigma_t * thickness_mm)
-    return Slab(R, T, u, d, e)
+    to = lambda A: (V.conj().T @ (A * q.w[None, :] / q.mu[:, None]) @ V).real  # noqa: E731
+    return to(same), to(opp), ((b_same / q.mu) @ V.conj()).real, ((b_opp / q.mu) @ V.conj()).real
 
 
-def slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
-    """Operators of a homogeneous slab of any thickness (``inf``: a half-space) on frequencies ``k`` (1/mm)."""
-    if sigma_s > 0.0:
-        return eigen_slab(k, sigma_t, sigma_s, phases, q, thickness_mm)
-    K, N = len(k), q.mu.size  # no scattering: attenuation only
+@lru_cache(maxsize=256)
+def _scattering_of(n_mu: int, n_phi: int, mu_c, g: float):
+    """:func:`_scattering_operators` of the δ-M Henyey–Greenstein g on that quadrature (cached)."""
+    return _scattering_operators(_phases(n_mu, n_phi, mu_c, g), quadrature(n_mu, n_phi, mu_c))
+
+
+def _slab_elements(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, streaming, q: Quadrature,
+                   thickness_mm: float) -> Slab:
+    """Operators of one slab for a batch of elements, each its own (k, σt, σs) (1/mm), all with the phase function
+    whose scattering operators are ``ops`` (:func:`_scattering_operators`) on ``q`` (whose :func:`_streaming_of`
+    is ``streaming``)."""
+    k, st, ss = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s))
+    scatters = ss > 0.0
+    if not np.all(scatters):  # attenuation only, then the scattering elements filled in
+        out = _clear_slab(k, st, q, thickness_mm)
+        if np.any(scatters):
+            sub = _slab_elements(k[scatters], st[scatters], ss[scatters], ops, streaming, q, thickness_mm)
+            for name in ("R", "T", "u", "d", "e"):
+                getattr(out, name)[scatters] = getattr(sub, name)
+        return out
+    S, B, b_down, b_up = ops
+    inv_mu, transverse = streaming
+    col = lambda x: x[:, None, None]  # noqa: E731
+    alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(k) * transverse[None]
+    R, T, u, d = slab_operators(alpha, col(ss) * B[None], ss[:, None] * b_down[None], ss[:, None] * b_up[None], st,
+                                thickness_mm)
+    return Slab(R, T, u, d, np.exp(-st * thickness_mm) if math.isfinite(thickness_mm) else np.zeros_like(st))
+
+
+def _clear_slab(k: np.ndarray, sigma_t: np.ndarray, q: Quadrature, thickness_mm: float) -> Slab:
+    """A layer that does not scatter: attenuation only."""
+    K, N = len(k), q.mu.size
     zeros = np.zeros((K, N, N))
     if math.isinf(thickness_mm):
-        return Slab(zeros, zeros.copy(), np.zeros((K, N)), np.zeros((K, N)), 0.0)
-    a = (sigma_t + 1j * np.asarray(k, dtype=float)[:, None] * q.sx[None, :]) / q.mu[None, :]
+        return Slab(zeros, zeros.copy(), np.zeros((K, N)), np.zeros((K, N)), np.zeros(K))
+    a = (sigma_t[:, None] + 1j * np.asarray(k, dtype=float)[:, None] * q.sx[None, :]) / q.mu[None, :]
     T = np.zeros((K, N, N), dtype=complex)
     T[:, np.arange(N), np.arange(N)] = np.exp(-a * thickness_mm)
     T = to_real(T, real_basis(q.n_mu, q.n_phi))
-    return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), math.exp(-sigma_t * thickness_mm))
+    return Slab(zeros, T, np.zeros((K, N)), np.zeros((K, N)), np.exp(-sigma_t * thickness_mm))
 
 
-#: Layers (one channel, one angular setting) whose operators :func:`layer_slab` keeps, per frequency: enough for
-#: the fixed layer of a 21-wavelength skin while the other one varies (~0.8 MB per layer at 90 frequencies).
-LAYER_CACHE_SIZE = 64
+def slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, thickness_mm: float) -> Slab:
+    """Operators of a homogeneous slab of any thickness (``inf``: a half-space) on frequencies ``k`` (1/mm), with
+    the phase matrices ``phases`` on the quadrature ``q``."""
+    k = np.asarray(k, dtype=float)
+    return _slab_elements(k, np.full(k.size, float(sigma_t)), np.full(k.size, float(sigma_s)),
+                          _scattering_operators(phases, q), _streaming_of(q), q, thickness_mm)
+
+
+#: Layers (one channel, one angular setting) whose operators :func:`layer_slabs` keeps, per frequency: enough for
+#: both layers of a 21-wavelength skin at the profile's setting and at the totals' (~0.3 MB per layer at 30
+#: frequencies), so a slider or a lookup sample re-solves only the layer it changes.
+LAYER_CACHE_SIZE = 128
 _LAYER_CACHE: OrderedDict = OrderedDict()
 _LAYER_LOCK = threading.Lock()
 
 
-def layer_slab(k: np.ndarray, sigma_t: float, sigma_s: float, g: float, phases, q: Quadrature, thickness_mm: float,
-               mu_c) -> Slab:
-    """:func:`slab` with each frequency's operators remembered per layer, so a stack that changes one layer
-    (a lookup sample, a slider) re-solves only that layer at the frequencies both share."""
-    key = (sigma_t, sigma_s, g, thickness_mm, q.n_mu, q.n_phi, mu_c)
+def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.ndarray, q: Quadrature, mu_c,
+                thickness_mm: float) -> Slab:
+    """Operators of one layer for a batch of elements (k, σt, σs, g each (E,): the δ-M-scaled medium of a channel
+    at a frequency), each frequency's operators remembered per medium, so a stack that changes one layer (a lookup
+    sample, a slider) re-solves only that layer at the frequencies both share. The missing elements of every
+    medium are solved in one batch."""
+    k, st, ss, gg = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s, g))
+    semi = math.isinf(thickness_mm)
+    media = list(zip(st.tolist(), ss.tolist(), gg.tolist()))
     with _LAYER_LOCK:
-        nodes = _LAYER_CACHE.pop(key, None) or {}
-        _LAYER_CACHE[key] = nodes
+        nodes_of = {}
+        for medium in dict.fromkeys(media):
+            key = (*medium, thickness_mm, q.n_mu, q.n_phi, mu_c)
+            nodes = _LAYER_CACHE.pop(key, None) or {}
+            _LAYER_CACHE[key] = nodes_of[medium] = nodes
         while len(_LAYER_CACHE) > LAYER_CACHE_SIZE:
             _LAYER_CACHE.popitem(last=False)
-        missing = [float(x) for x in dict.fromkeys(np.asarray(k, dtype=float).tolist()) if x not in nodes]
+        kk = k.tolist()
+        missing = [i for i, (m, x) in enumerate(zip(media, kk)) if x not in nodes_of[m]]
     if missing:
-        new = slab(np.array(missing), sigma_t, sigma_s, phases, q, thickness_mm)
-        semi = math.isinf(thickness_mm)
-        with _LAYER_LOCK:
-            for i, x in enumerate(missing):
-                nodes[x] = (new.R[i], None if semi else new.T[i], new.u[i], None if semi else new.d[i])
-    rows = [nodes[float(x)] for x in np.asarray(k, dtype=float)]
+        groups = {}  # elements of the same g share the scattering operators
+        for i in missing:
+            groups.setdefault(media[i][2], []).append(i)
+        for g_value, members in groups.items():
+            sel = np.array(members)
+            new = _slab_elements(k[sel], st[sel], ss[sel], _scattering_of(q.n_mu, q.n_phi, mu_c, g_value),
+                                 _streaming(q.n_mu, q.n_phi, mu_c), q, thickness_mm)
+            with _LAYER_LOCK:
+                for j, i in enumerate(members):
+                    nodes_of[media[i]][kk[i]] = (new.R[j], None if semi else new.T[j], new.u[j],
+                                                 None if semi else new.d[j])
+    rows = [nodes_of[m][x] for m, x in zip(media, kk)]
     R, u = np.stack([r[0] for r in rows]), np.stack([r[2] for r in rows])
-    if math.isinf(thickness_mm):
-        return Slab(R, np.zeros_like(R), u, np.zeros_like(u), 0.0)
-    return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]),
-                math.exp(-sigma_t * thickness_mm))
+    if semi:
+        return Slab(R, np.zeros_like(R), u, np.zeros_like(u), np.zeros(k.size))
+    return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]), np.exp(-st * thickness_mm))
 
 
 def clear_layer_cache() -> None:
-    """Forget :func:`layer_slab`'s operators (the bench's cold timings)."""
+    """Forget :func:`layer_slabs`' operators (the bench's cold timings)."""
     with _LAYER_LOCK:
         _LAYER_CACHE.clear()
 
 
 @dataclass
 class Interior:
-    """A stack of slabs between its two faces, lit from either side (all per k, real basis).
+    """A stack of slabs between its two faces, lit from either side (all per element, real basis).
 
     Rt, Tt: diffuse light arriving at the top (reflected up, transmitted to the bottom);
     Rb, Tb: the same from the bottom. ut, dt: radiance leaving the top (up) and the bottom
     (down) for a unit beam entering the top going down; ub, db: leaving the bottom (down)
-    and the top (up) for a unit beam entering the bottom going up; e: beam transmission.
+    and the top (up) for a unit beam entering the bottom going up; e (K,): beam transmission.
     """
 
     Rt: np.ndarray
@@ -373,7 +427,7 @@ class Interior:
     dt: np.ndarray
     ub: np.ndarray
     db: np.ndarray
-    e: float
+    e: np.ndarray
 
     @staticmethod
     def of(s: Slab) -> "Interior":
@@ -388,7 +442,7 @@ def _cover(a: Interior, R_b: np.ndarray, u_b: np.ndarray) -> tuple[np.ndarray, n
     from below.
     """
     Xu = np.linalg.inv(np.eye(a.Rt.shape[-1])[None] - R_b @ a.Rb)  # upward light at the interface, all bounces
-    U = _mv(Xu, a.e * u_b + _mv(R_b, a.dt))
+    U = _mv(Xu, a.e[:, None] * u_b + _mv(R_b, a.dt))
     return a.Rt + a.Tb @ Xu @ R_b @ a.Tt, a.ut + _mv(a.Tb, U)
 
 
@@ -417,34 +471,24 @@ def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, ro
 def _add(a: Interior, b: Interior) -> Interior:
     """``a`` on top of ``b`` (the adding equations, both directions and both beams)."""
     eye = np.eye(a.Rt.shape[-1])[None]
+    ea, eb = a.e[:, None], b.e[:, None]
     Xd = np.linalg.inv(eye - a.Rb @ b.Rt)  # downward light between the two, all bounces
     Xu = np.linalg.inv(eye - b.Rt @ a.Rb)  # upward light between the two, all bounces
-    D = _mv(Xd, a.dt + a.e * _mv(a.Rb, b.ut))  # beam from the top
-    U = a.e * b.ut + _mv(b.Rt, D)
-    U2 = _mv(Xu, b.db + b.e * _mv(b.Rt, a.ub))  # beam from the bottom
-    D2 = b.e * a.ub + _mv(a.Rb, U2)
+    D = _mv(Xd, a.dt + ea * _mv(a.Rb, b.ut))  # beam from the top
+    U = ea * b.ut + _mv(b.Rt, D)
+    U2 = _mv(Xu, b.db + eb * _mv(b.Rt, a.ub))  # beam from the bottom
+    D2 = eb * a.ub + _mv(a.Rb, U2)
     return Interior(
         Rt=a.Rt + a.Tb @ Xu @ b.Rt @ a.Tt,
         Tt=b.Tt @ Xd @ a.Tt,
         Rb=b.Rb + b.Tt @ Xd @ a.Rb @ b.Tb,
         Tb=a.Tb @ Xu @ b.Tb,
         ut=a.ut + _mv(a.Tb, U),
-        dt=a.e * b.dt + _mv(b.Tt, D),
+        dt=ea * b.dt + _mv(b.Tt, D),
         ub=b.ub + _mv(b.Tt, D2),
-        db=b.e * a.db + _mv(a.Tb, U2),
+        db=eb * a.db + _mv(a.Tb, U2),
         e=a.e * b.e,
     )
-
-
-@lru_cache(maxsize=512)
-def _totals_slab(sa: float, sigma_s: float, g: float, thickness_mm: float, k: float, n_mu: int, n_phi: int,
-                 mu_c: float | tuple[float, ...]) -> Interior:
-    """:func:`slab` of one layer at one frequency, cached (small: one (1, N, N) set of operators each)."""
-    q = quadrature(n_mu, n_phi, mu_c)
-    f, _ = delta_m(g, legendre_order(n_mu, n_phi))
-    ss_m = sigma_s * (1.0 - f)
-    st_m = sa + ss_m
-    return Interior.of(slab(np.array([k]), st_m, ss_m, _phases(n_mu, n_phi, mu_c, g), q, thickness_mm))
 
 
 @lru_cache(maxsize=256)
@@ -454,9 +498,29 @@ def _phases(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], g: float) ->
     return phase_matrices(quadrature(n_mu, n_phi, mu_c), delta_m(g, legendre_order(n_mu, n_phi))[1])
 
 
+def _delta_m_media(layer: Layer, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(σt*, σs*, g, fσs) per channel of a layer under δ-M at that order: f = g^{order+1} of the scattering is a
+    forward peak that stays in the beam (:meth:`.Layer.scattering`'s σs and g; σs′ only: g = 0)."""
+    sa, ss, g = (np.array(x) for x in zip(*(layer.scattering(c) for c in range(layer.sigma_a.size))))
+    f = np.array([delta_m(float(x), order)[0] for x in g])
+    ss_m = ss * (1.0 - f)
+    return sa + ss_m, ss_m, g, f * ss
+
+
 def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi: int
                           ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, float]:
-    """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top.
+    """(R̂_ms(k), T̂(k), T_collimated, R̂_ss(k), R_collimated) of channel c, per unit flux entering the top
+    (:func:`stack_spectra_batch` for one channel)."""
+    k = np.asarray(k, dtype=float)
+    ms, T, coll, R_ss, r_coll = stack_spectra_batch(stack, np.full(k.size, c), k, n_mu, n_phi)
+    return ms, T, float(coll[0]), R_ss, float(r_coll[0])
+
+
+def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: int, n_phi: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R̂_ms, T̂, T_collimated, R̂_ss, R_collimated), each (E,), of a batch of elements: channel ``chans[e]`` at
+    frequency ``k[e]`` (1/mm), per unit flux entering the top. One set of batched linear algebra for all of them
+    (a profile's channels and frequencies together: the per-call overhead of small matrices is paid once).
 
     R̂_ms excludes the top layer's δ-M single scattering R̂_ss (returned for tests);
     T̂ is diffuse and includes the δ-M forward peak that left the beam. The beam
@@ -470,32 +534,33 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     mu_c = _splits(tuple(round(critical_cosine(eta), 12) for eta in faces))  # every face's TIR kink
     q = quadrature(n_mu, n_phi, mu_c)
     order = legendre_order(n_mu, n_phi)
+    chans = np.asarray(chans, dtype=int)
     k = np.asarray(k, dtype=float)
-    N = q.mu.size
+    E, N = k.size, q.mu.size
     parts = []
     ss = None
+    log_ratio = np.zeros(E)  # ln(δ-M beam / true unscattered beam) = Σ f σs d
     for i, layer in enumerate(stack.layers):
-        sa, sigma_s, g = layer.scattering(c)
-        f, _ = delta_m(g, order)
-        ss_m = sigma_s * (1.0 - f)
-        st_m = sa + ss_m
-        phases = _phases(n_mu, n_phi, mu_c, g)
-        if k.size == 1:  # totals: a skin table varies one layer at a time, so the other's operators are reused
-            parts.append(_totals_slab(sa, sigma_s, g, float(layer.thickness_mm), float(k[0]), n_mu, n_phi, mu_c))
-        else:
-            parts.append(Interior.of(layer_slab(k, st_m, ss_m, g, phases, q, float(layer.thickness_mm), mu_c)))
+        st_m, ss_m, g, peak = (x[chans] for x in _delta_m_media(layer, order))
+        d = float(layer.thickness_mm)
+        if math.isfinite(d):
+            log_ratio += peak * d
+        parts.append(Interior.of(layer_slabs(k, st_m, ss_m, g, q, mu_c, d)))
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
-            a = (st_m + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
-            ss = ss_m * (phases[3] / q.mu)[None] * _one_minus_exp_over(a + st_m, layer.thickness_mm) \
-                if not layer.is_semi_infinite else ss_m * (phases[3] / q.mu)[None] / (a + st_m)
+            b_opp = np.stack([_phases(n_mu, n_phi, mu_c, float(x))[3] for x in g]) if len(set(g.tolist())) > 1 \
+                else _phases(n_mu, n_phi, mu_c, float(g[0]))[3][None]
+            a = (st_m[:, None] + 1j * k[:, None] * q.sx[None, :]) / q.mu[None, :]
+            src = ss_m[:, None] * (b_opp / q.mu[None, :])
+            ss = src * _one_minus_exp_over(a + st_m[:, None], d) if math.isfinite(d) else src / (a + st_m[:, None])
     F_t, out_t, F_t0, leave_t = _face(n_mu, n_phi, mu_c, eta_top, stack.roughness)
     R_ss = (ss @ leave_t).real
+    zeros = np.zeros(E)
     if stack.layers[-1].is_semi_infinite:  # lit from the top only: fold the layers onto the half-space
         R_in, u_in = parts[-1].Rt, parts[-1].ut
         for part in reversed(parts[:-1]):
             R_in, u_in = _cover(part, R_in, u_in)
         U = np.linalg.solve(np.eye(N)[None] - R_in @ F_t[None], u_in[..., None])[..., 0]
-        return U @ out_t - R_ss, np.zeros_like(R_ss), 0.0, R_ss, 0.0
+        return U @ out_t - R_ss, zeros, zeros.copy(), R_ss, zeros.copy()
     inner = parts[0]
     for part in parts[1:]:
         inner = _add(inner, part)
@@ -503,8 +568,8 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     e = inner.e
     beam_down = 1.0 / (1.0 - F_t0 * F_b0 * e * e)  # the beam bouncing between the faces
     beam_up = F_b0 * e * beam_down
-    s_top = beam_down * inner.ut + beam_up * inner.db
-    s_bot = beam_down * inner.dt + beam_up * inner.ub
+    s_top = beam_down[:, None] * inner.ut + beam_up[:, None] * inner.db
+    s_bot = beam_down[:, None] * inner.dt + beam_up[:, None] * inner.ub
     # diffuse light between the faces: U (up, at the top face), D (down, at the bottom face)
     eye = np.eye(N)[None]
     A = np.block([[eye - inner.Rt @ F_t, -inner.Tb @ F_b], [-inner.Tt @ F_t, eye - inner.Rb @ F_b]])
@@ -513,22 +578,12 @@ def stack_spectra_channel(stack: Stack, c: int, k: np.ndarray, n_mu: int, n_phi:
     R_hat = U @ out_t + (1.0 - F_t0) * e * beam_up
     T_hat = D @ out_b
     # the δ-M beam keeps the forward peak: that part is near-axis diffuse light
-    e_true = e * math.exp(-_beam_log_ratio(stack, c, order))  # underflows to 0, never overflows
+    e_true = e * np.exp(-log_ratio)  # underflows to 0, never overflows
     bounce = 1.0 / (1.0 - F_t0 * F_b0 * e_true * e_true)
     coll = (1.0 - F_b0) * e_true * bounce
     r_coll = (1.0 - F_t0) * F_b0 * e_true * e_true * bounce
     T_hat = T_hat + ((1.0 - F_b0) * e * beam_down - coll)
-    return R_hat - R_ss - r_coll, T_hat, float(coll), R_ss, float(r_coll)
-
-
-def _beam_log_ratio(stack: Stack, c: int, order: int) -> float:
-    """ln(e^{−Σ σt* d} / e^{−Σ σt d}): how much more the δ-M beam keeps than the true unscattered beam."""
-    log = 0.0
-    for layer in stack.layers:
-        _, sigma_s, g = layer.scattering(c)
-        f, _ = delta_m(g, order)
-        log += f * sigma_s * layer.thickness_mm
-    return log
+    return R_hat - R_ss - r_coll, T_hat, coll, R_ss, r_coll
 
 
 def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]:
@@ -536,19 +591,71 @@ def _layer_key(layer: Layer, c: int) -> tuple[float, float, float, float, float]
     return (*layer.scattering(c), float(layer.thickness_mm), float(layer.eta))
 
 
+class _ResultCache:
+    """Per-channel results (R̂_ms, T̂, T_collimated, R_collimated) keyed by the channel's layers, faces,
+    frequencies and setting; the most recent :data:`CHANNEL_CACHE_SIZE` kept."""
+
+    def __init__(self, size: int):
+        self.size, self.data, self.lock = size, OrderedDict(), threading.Lock()
+
+    def get(self, key):
+        with self.lock:
+            value = self.data.pop(key, None)
+            if value is not None:
+                self.data[key] = value
+            return value
+
+    def put(self, key, value) -> None:
+        with self.lock:
+            self.data[key] = value
+            while len(self.data) > self.size:
+                self.data.popitem(last=False)
+
+    def cache_clear(self) -> None:
+        with self.lock:
+            self.data.clear()
+
+
+CHANNEL_CACHE_SIZE = 2048
+_channel_cached = _ResultCache(CHANNEL_CACHE_SIZE)
+
+
+def _channel_key(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int) -> tuple:
+    return (tuple(_layer_key(layer, c) for layer in stack.layers), float(stack.outside_eta), float(stack.below_eta),
+            tuple(float(x) for x in k), n_mu, n_phi, float(stack.roughness))
+
+
+def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi: int) -> list:
+    """(R̂_ms, T̂, T_collimated, R_collimated) for each request (channel, frequencies), memoised by the channel's
+    values; the missing ones solved together (:func:`stack_spectra_batch`), split over up to :data:`MAX_WORKERS`
+    threads by element count (the batched LAPACK calls release the GIL)."""
+    keys = [_channel_key(stack, c, k, n_mu, n_phi) for c, k in requests]
+    found = [_channel_cached.get(key) for key in keys]
+    todo = [i for i, f in enumerate(found) if f is None]
+    if todo:
+        sizes = np.array([len(requests[i][1]) for i in todo])
+        workers = min(MAX_WORKERS, os.cpu_count() or 1, len(todo))
+        cuts = np.searchsorted(np.cumsum(sizes), np.arange(1, workers) * sizes.sum() / workers)
+        groups = [g for g in np.split(np.array(todo), cuts) if g.size]
+
+        def solve(group):
+            chans = np.concatenate([np.full(len(requests[i][1]), requests[i][0]) for i in group])
+            k = np.concatenate([np.asarray(requests[i][1], dtype=float) for i in group])
+            ms, T, coll, _, r_coll = stack_spectra_batch(stack, chans, k, n_mu, n_phi)
+            at = np.cumsum([0] + [len(requests[i][1]) for i in group])
+            for j, i in enumerate(group):
+                a, b = at[j], at[j + 1]
+                value = (ms[a:b], T[a:b], float(coll[a]), float(r_coll[a]))
+                _channel_cached.put(keys[i], value)
+                found[i] = value
+
+        in_parallel(solve, groups)
+    return found
+
+
 def _channel(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int):
     """(R̂_ms, T̂, T_collimated, R_collimated) of channel c on frequencies ``k``, memoised by the layers' values."""
-    key = tuple(_layer_key(layer, c) for layer in stack.layers)
-    return _channel_cached(key, stack.outside_eta, stack.below_eta, k, n_mu, n_phi, stack.roughness)
-
-
-@lru_cache(maxsize=2048)
-def _channel_cached(layers: tuple, outside_eta: float, below_eta: float, k: tuple, n_mu: int, n_phi: int,
-                    roughness: float = 0.0):
-    stack = Stack(tuple(Layer.create([sa], sigma_s=[ss], g=[g], thickness_mm=d, eta=eta) for sa, ss, g, d, eta in layers),
-                  outside_eta, below_eta, roughness=roughness)
-    ms, T, coll, _, r_coll = stack_spectra_channel(stack, 0, np.array(k), n_mu, n_phi)
-    return ms, T, coll, r_coll
+    return _channels(stack, [(c, k)], n_mu, n_phi)[0]
 
 
 #: Where the spectra carry their structure, per channel: from DENSE_FROM / L (L the longest diffusion length or
@@ -712,6 +819,7 @@ def rough_surface_totals(stack: Stack, roughness: float, tolerance: float = 1e-4
 
     rough = replace(stack, roughness=roughness)  # validates the roughness
     n_mu = TOTALS_MU[settings_for(tolerance, max_anisotropy(stack))[:2]]
+    _channels(rough, [(c, (0.0,)) for c in range(stack.n_channels)], n_mu, 0)  # all channels in one batch
     R, T = zip(*(converged_totals(rough, c, n_mu) for c in range(stack.n_channels)))
     return np.array(R), np.array(T)
 
@@ -762,8 +870,13 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
            for c in range(C)]
     R, T, coll, r_coll = np.zeros((C, k.size)), np.zeros((C, k.size)), np.zeros(C), np.zeros(C)
 
+    # every channel's k = 0 (on its own: the totals' checks, :func:`totals_note`, then find it) and its frequencies
+    # in one batch, and the totals' azimuth-averaged k = 0 in another
+    requests = [(c, (0.0,)) for c in range(C)] + [(c, tuple(kcs[c][1:])) for c in range(C) if kcs[c].size > 1]
+    _channels(stack, requests, n_mu, n_phi)
+    _channels(stack, [(c, (0.0,)) for c in range(C)], TOTALS_MU[(n_mu, n_phi)], 0)
+
     def solve(c: int):
-        # k = 0 on its own: the totals' checks (:func:`totals_note`, :func:`angular_error_estimate`) then find it
         ms, tt, coll_c, r_coll_c = _channel(stack, c, (0.0,), n_mu, n_phi)
         if kcs[c].size > 1:
             rest = _channel(stack, c, tuple(kcs[c][1:]), n_mu, n_phi)
@@ -773,7 +886,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
             ms, tt = ms * scales[0], tt * scales[1]
         return ms, tt, coll_c, r_coll_c
 
-    results = in_parallel(solve, range(C))
+    results = [solve(c) for c in range(C)]
     for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
         kc = kcs[c]
         if kc.size == 1:
