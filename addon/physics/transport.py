@@ -829,9 +829,10 @@ def max_anisotropy(stack: Stack) -> float:
     return max((float(np.max(np.abs(layer.g))) for layer in stack.layers if layer.g is not None), default=0.0)
 
 
-#: Most worker threads the per-channel solves use (numpy's LAPACK calls release the GIL: two threads ran a
-#: fitzpatrick_iii profile 1.8× faster on two idle cores). Threads block, they never spin, so on busy cores they
-#: take their share and no more (measured: README, Speed against error).
+#: Most worker threads a batch of solves is split over (:func:`_channels`; numpy's batched LAPACK calls release the
+#: GIL: two threads ran 40 batched 24 × 24 eigenproblems 1.7× faster on two idle cores, where one small batch per
+#: channel had given 1.1×, its per-call overhead holding the GIL). Threads block, they never spin, so on busy cores
+#: they take their share and no more (measured: README, Speed against error).
 MAX_WORKERS = 4
 
 
