@@ -110,10 +110,11 @@ def _rel(a, b) -> float:
 
 def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     """What an artist waits for, on fitzpatrick_iii at the default spectral step (21 wavelengths) and 128 radii:
-    the spectral skin profile + RGB with the classic multipole and with the product default (``ratio``: its time
-    over the multipole's, same process), the same after a 1 % melanin change (a slider: only the epidermis is
-    re-solved), a bake (both engines, both random-walk methods searched) and its cost beyond its profile, and
-    the melanin × hemoglobin lookups. Cold: caches cleared and every call an epidermis 1 nm thicker than the
+    the spectral skin profile + RGB with the classic multipole and with the product default (``ratio``: the
+    median of its time over the multipole's in 2·reps − 1 interleaved pairs, same process), the same after a 1 % melanin change (a slider: only the epidermis is
+    re-solved), a bake (both engines, both random-walk methods searched) and its cost beyond its profile
+    (``beyond_profile_ms``: the bake's time less its own target profile's, in the same call; also
+    ``beyond_separate_profile_ms``, less a separate cold profile's), and the melanin × hemoglobin lookups. Cold: caches cleared and every call an epidermis 1 nm thicker than the
     last."""
     from ..bake.bake import bake
     from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
@@ -129,27 +130,28 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
             get_model(name).clear_caches()
         return base.replace(epidermis_mm=base.epidermis_mm + 1e-6 * next(counter))
 
-    def timed(fn) -> list[float]:
-        out = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            fn()
-            out.append((time.perf_counter() - t0) * 1e3)
-        return out
+    def timed_once(fn) -> list[float]:
+        t0 = time.perf_counter()
+        fn()
+        return [(time.perf_counter() - t0) * 1e3]
 
     rows = []
-    t_mp = timed(lambda: skin_profile(fresh(), model="multipole"))
-    t_tr = timed(lambda: skin_profile(fresh(), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS))
+    t_mp, t_tr = [], []
+    for _ in range(2 * reps - 1):  # interleaved, so that the machine's drift (a shared host) moves both alike
+        t_mp += timed_once(lambda: skin_profile(fresh(), model="multipole"))
+        t_tr += timed_once(lambda: skin_profile(fresh(), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS))
     pairs = []
-    for _ in range(reps):  # bake and its own profile on the same skin, each cold
+    for _ in range(2 * reps - 1):  # a cold bake, and a separate cold profile of the same skin
         p = fresh()
         t0 = time.perf_counter()
         skin_profile(p, model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)  # the surface the bake counts
         profile_ms = (time.perf_counter() - t0) * 1e3
         get_model(BEST_MODEL).clear_caches()
         t0 = time.perf_counter()
-        bake(p, "skin", engine="both")
-        pairs.append(((time.perf_counter() - t0) * 1e3, profile_ms))
+        res = bake(p, "skin", engine="both")
+        # beyond its own profile, within the one call: the bake's time less its target profile's (the fit, the
+        # lobe search and EEVEE's fit); a difference of two separate ~0.25 s calls moved by ±25 ms run to run
+        pairs.append(((time.perf_counter() - t0) * 1e3, profile_ms, res.timing_ms - res.target.timing_ms))
     slider = []
     for _ in range(reps):  # a melanin slider: the epidermis changes, the dermis's operators are reused
         p = fresh()
@@ -158,17 +160,19 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
         skin_profile(p.replace(melanin=p.melanin * 1.01), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)
         slider.append((time.perf_counter() - t0) * 1e3)
     mp, tr = float(np.median(t_mp)), float(np.median(t_tr))
+    ratio = float(np.median(np.array(t_tr) / np.array(t_mp)))  # per interleaved pair
     rows.append({"method": "skin profile + RGB", "setting": "multipole, 21 wavelengths, 128 radii (cold)",
                  "time_ms": mp, "error_vs_converged": None, "error_vs_mc": None, "ratio": 1.0})
     rows.append({"method": "skin profile + RGB", "setting": f"{BEST_MODEL} (default), 21 wavelengths, 128 radii (cold)",
-                 "time_ms": tr, "error_vs_converged": None, "error_vs_mc": None, "ratio": tr / mp})
+                 "time_ms": tr, "error_vs_converged": None, "error_vs_mc": None, "ratio": ratio})
     rows.append({"method": "skin profile + RGB", "setting": f"{BEST_MODEL}, melanin +1 % after a profile (dermis reused)",
                  "time_ms": float(np.median(slider)), "error_vs_converged": None, "error_vs_mc": None,
                  "ratio": float(np.median(slider)) / mp})
-    bake_ms = float(np.median([b for b, _ in pairs]))
-    extra = float(np.median([b - q for b, q in pairs]))
+    bake_ms = float(np.median([b for b, _, _ in pairs]))
+    extra = float(np.median([own for _, _, own in pairs]))
     rows.append({"method": "bake", "setting": f"{BEST_MODEL}, both engines (cold)", "time_ms": bake_ms,
-                 "error_vs_converged": None, "error_vs_mc": None, "beyond_profile_ms": extra})
+                 "error_vs_converged": None, "error_vs_mc": None, "beyond_profile_ms": extra,
+                 "beyond_separate_profile_ms": float(np.median([b - q for b, q, _ in pairs]))})
     p = fresh()
     res = bake(p, "skin", engine="both")
     t0 = time.perf_counter()
@@ -179,7 +183,7 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
                  "time_ms": lookups, "error_vs_converged": None, "error_vs_mc": None})
     for row in rows:
         say(f"{row['method']:<24}{row['setting']:<28}{row['time_ms']:10.1f} ms")
-    say(f"transport / multipole {tr / mp:.1f}x; bake beyond its profile {extra:.0f} ms")
+    say(f"transport / multipole {ratio:.1f}x; bake beyond its profile {extra:.0f} ms")
     return rows
 
 
