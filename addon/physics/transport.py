@@ -680,7 +680,7 @@ def coarse_frequencies(stack: Stack, c: int, k_max: float, per_decade: int, spar
         sigma_t = max(sigma_t, sa + ss)
     # nodes on the fixed lattice 10^(j/per_decade), from the one at or below 0.02/L to the one at or above k_max:
     # stacks that differ in one layer share the other layer's frequencies, so its operators are reused
-    # (:func:`layer_slab`; a lookup varies the melanin or the blood only)
+    # (:func:`layer_slabs`; a lookup varies the melanin or the blood only)
     j_lo = math.floor(math.log10(0.02 / longest) * per_decade + 1e-9)
     j_hi = max(math.ceil(math.log10(k_max) * per_decade - 1e-9), j_lo + 3)
     j = np.arange(j_lo, j_hi + 1)
