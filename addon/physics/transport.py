@@ -378,7 +378,9 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
         nodes_of = {}
         for medium in dict.fromkeys(media):
             key = (*medium, thickness_mm, q.n_mu, q.n_phi, mu_c)
-            nodes = _LAYER_CACHE.pop(key, None) or {}
+            nodes = _LAYER_CACHE.pop(key, None)
+            if nodes is None:  # (not ``or {}``: a medium another thread is still solving has an empty dict here,
+                nodes = {}     # and replacing it would lose that thread's results)
             _LAYER_CACHE[key] = nodes_of[medium] = nodes
         while len(_LAYER_CACHE) > LAYER_CACHE_SIZE:
             _LAYER_CACHE.popitem(last=False)
