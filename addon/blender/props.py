@@ -15,6 +15,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, StringProperty
 
 from ..skin.parameters import PARAMETER_RANGES, SkinParameters
+from ..skin.presets import DEFAULT_ROUGHNESS
 
 #: Last measured duration (ms) of a parameter-change callback, shown in the panel and read by the tests.
 LAST_UPDATE_MS = {"value": 0.0}
@@ -252,8 +253,8 @@ class MLS_SkinSettings(bpy.types.PropertyGroup):
     shot_plan: StringProperty(name="This Shot", default="", options={"HIDDEN"},
                               description="the last Plan This Shot readout")
     roughness: FloatProperty(name="Roughness", description="the skin surface's roughness: its highlight, and how much "
-                             "light it lets into and out of the skin (part of the bake)", default=0.4, min=0.0,
-                             max=1.0, subtype="FACTOR", update=_on_change)
+                             "light it lets into and out of the skin (part of the bake)", default=DEFAULT_ROUGHNESS,
+                             min=0.0, max=1.0, subtype="FACTOR", update=_on_change)
     tolerance: FloatProperty(name="Fit Tolerance", description="target max CDF error of the fit (fraction)",
                              default=0.03, min=0.001, max=1.0)
     max_lobes: IntProperty(name="Max Lobes", default=1, min=1, max=4,

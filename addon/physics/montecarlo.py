@@ -142,15 +142,13 @@ def _build():
         """Direction in the medium (+z into it) of a photon of the beam that arrives from outside at sin θ =
         ``sin_in`` in the x–z plane and enters: Snell through a smooth face; through a rough one, the refracted
         outcome of :func:`facet_event` (the reflected ones are the surface's specular share, drawn again)."""
-        cos_in = math.sqrt(max(0.0, 1.0 - sin_in * sin_in))
-        if alpha <= 0.0:
-            st = n_out / n_in * sin_in
-            return st, 0.0, math.sqrt(max(0.0, 1.0 - st * st))
-        for _ in range(4096):  # the face's frame is the outside's: +z up, so the arriving light's o is (−sin, 0, cos)
-            wx, wy, wz, through = facet_event(-sin_in, 0.0, cos_in, n_out, n_in, alpha)
-            if through:
-                return wx, wy, -wz
-        st = n_out / n_in * sin_in
+        if alpha > 0.0:
+            cos_in = math.sqrt(max(0.0, 1.0 - sin_in * sin_in))
+            for _ in range(4096):  # the face's frame is the outside's: +z up, so the arriving light's o is (−sin, 0, cos)
+                wx, wy, wz, through = facet_event(-sin_in, 0.0, cos_in, n_out, n_in, alpha)
+                if through:
+                    return wx, wy, -wz
+        st = n_out / n_in * sin_in  # Snell (a smooth face; a rough one that let nothing through in 4096 draws)
         return st, 0.0, math.sqrt(max(0.0, 1.0 - st * st))
 
     @numba.njit(cache=True, parallel=True)

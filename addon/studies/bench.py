@@ -130,16 +130,16 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
             get_model(name).clear_caches()
         return base.replace(epidermis_mm=base.epidermis_mm + 1e-6 * next(counter))
 
-    def timed_once(fn) -> list[float]:
+    def timed_ms(fn) -> float:
         t0 = time.perf_counter()
         fn()
-        return [(time.perf_counter() - t0) * 1e3]
+        return (time.perf_counter() - t0) * 1e3
 
     rows = []
     t_mp, t_tr = [], []
     for _ in range(2 * reps - 1):  # interleaved, so that the machine's drift (a shared host) moves both alike
-        t_mp += timed_once(lambda: skin_profile(fresh(), model="multipole"))
-        t_tr += timed_once(lambda: skin_profile(fresh(), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS))
+        t_mp.append(timed_ms(lambda: skin_profile(fresh(), model="multipole")))
+        t_tr.append(timed_ms(lambda: skin_profile(fresh(), model=BEST_MODEL, roughness=DEFAULT_ROUGHNESS)))
     pairs = []
     for _ in range(2 * reps - 1):  # a cold bake, and a separate cold profile of the same skin
         p = fresh()
