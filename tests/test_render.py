@@ -161,3 +161,26 @@ def test_reference_media_fit_cycles_closure_budget():
         assert total <= 64, (mat.name, [n.type for n in closures])
         counted += bool(closures)
     assert counted >= 2  # the media and the surface
+
+
+def test_edge_strip_adds_rows_where_bins_hold_one_column():
+    """render_edge's strip: the middle columns are re-rendered with rows of their own and joined to the frame's.
+    Outside the strip the columns are the plain frame's, bit for bit (same seed); inside, the noise (the rows'
+    spread over √rows) falls as √(rows / (rows + strip rows)) (4 + 16 rows: 0.45×; accepted below 0.7×) and the
+    means agree with the plain frame's within four joint standard errors."""
+    from multilayer_skin.addon.blender import cycles_harness as H
+
+    def lobe():
+        return H.principled_lobe_material("lobe", "RANDOM_WALK", (0.8, 0.6, 0.4), (1.0, 0.5, 0.25))
+
+    kw = dict(half_width_mm=3.0, columns=48, rows=4, samples=16, seed=3)
+    x0, E0, n0 = H.render_edge(lobe, **kw)
+    x1, E1, n1 = H.render_edge(lobe, strip=(12, 16), **kw)
+    assert np.array_equal(x0, x1)
+    mid = np.zeros(48, dtype=bool)
+    mid[18:30] = True
+    assert np.array_equal(E0[:, ~mid], E1[:, ~mid]) and np.array_equal(n0[:, ~mid], n1[:, ~mid])
+    assert np.all(n1[:, mid].sum(axis=1) < 0.7 * n0[:, mid].sum(axis=1)), (n1[:, mid], n0[:, mid])
+    assert np.all(np.abs(E1[:, mid] - E0[:, mid]) <= 4 * np.hypot(n0[:, mid], n1[:, mid]) + 1e-6)
+    with pytest.raises(ValueError, match="strip"):
+        H.render_edge(lobe, strip=(11, 16), **kw)

@@ -328,13 +328,16 @@ def _half_plane(name: str, size: float, z: float):
 
 def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5, columns: int = 420,
                 rows: int = 16, samples: int = 256, seed: int = 0, engine: str = "CYCLES",
-                setup=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                setup=None, strip: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exitance across a straight shadow edge (1 scene unit = 1 mm): a thick slab under a sun of strength π
     whose light is blocked over x < 0 by an occluder just above the surface, seen by an orthographic camera
     ``2 × half_width_mm`` wide, ``columns`` × ``rows`` pixels; a white Lambertian surface renders 1 on the lit side.
 
     ``make_highlight()`` (the same surface's specular layer alone; like ``make_material``, called after the scene
     reset, which frees every earlier datablock) is rendered too and subtracted per pixel.
+    ``strip`` (columns, rows), Cycles only: a second frame of the middle ``strip[0]`` columns (the same pixels)
+    with ``strip[1]`` rows of its own seed, whose rows join the first frame's there: near the edge a bin holds one
+    or two columns, so its noise is what rows buy, while far out a bin averages dozens of columns.
     Returns (pixel centres x (columns,) mm, column means (3, columns), their noise (3, columns): the spread of the
     rows, which see the same x, over √rows).
 
@@ -347,27 +350,46 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
     bpy = _bpy()
     if engine not in OCCLUDER_Z:
         raise ValueError(f"engine must be one of {', '.join(OCCLUDER_Z)}, got {engine!r}")
+    strip_columns, strip_rows = strip
+    if strip_columns and (engine != "CYCLES" or (columns - strip_columns) % 2 or not 0 < strip_columns < columns
+                          or strip_rows < 2):
+        raise ValueError(f"strip must be (columns < {columns} of the same parity, rows ≥ 2) in Cycles, got {strip!r}")
+    pixel = 2.0 * half_width_mm / columns
     sc, slab = _slab_scene(samples, seed, (columns, rows), make_material, 2.0 * half_width_mm, engine=engine)
+    sc.camera.data.sensor_fit = "HORIZONTAL"  # ortho_scale is the frame's width, whichever side is longer
     _half_plane("occluder", 4.0 * SLAB_SIZE, OCCLUDER_Z[engine])
     if setup is not None:
         setup(sc)
     path = os.path.join(tempfile.mkdtemp(prefix="mls_edge_"), "edge.exr")
     sc.render.filepath = path
+    material = slab.data.materials[0]
+    highlight = make_highlight() if make_highlight is not None else None
 
     def frame():
+        """The material's frame less its highlight's, as (3, rows, columns)."""
+        slab.data.materials[0] = material
         bpy.ops.render.render(write_still=True)
-        return read_exr(path)[..., :3]
+        img = read_exr(path)[..., :3]
+        if highlight is not None:
+            slab.data.materials[0] = highlight
+            bpy.ops.render.render(write_still=True)
+            img = img - read_exr(path)[..., :3]
+        return np.transpose(img, (2, 0, 1))
 
     img = frame()
-    if make_highlight is not None:
-        slab.data.materials[0] = make_highlight()
-        img = img - frame()
     if engine == "EEVEE":
-        img = img[rows // 4: rows - rows // 4]
-    cols = np.transpose(img, (2, 0, 1))  # (3, rows, columns)
-    rows = cols.shape[1]
-    x = -half_width_mm + (np.arange(columns) + 0.5) * (2.0 * half_width_mm / columns)
-    return x, cols.mean(axis=1), cols.std(axis=1, ddof=1) / math.sqrt(rows)
+        img = img[:, rows // 4: rows - rows // 4]
+    x = -half_width_mm + (np.arange(columns) + 0.5) * pixel
+    mean, noise = img.mean(axis=1), img.std(axis=1, ddof=1) / math.sqrt(img.shape[1])
+    if strip_columns:
+        sc.render.resolution_x, sc.render.resolution_y = strip_columns, strip_rows
+        sc.camera.data.ortho_scale = strip_columns * pixel
+        sc.cycles.seed = seed + 7919  # rows of their own
+        both = np.concatenate([img[..., (columns - strip_columns) // 2: (columns + strip_columns) // 2], frame()],
+                              axis=1)
+        mid = slice((columns - strip_columns) // 2, (columns + strip_columns) // 2)
+        mean[:, mid], noise[:, mid] = both.mean(axis=1), both.std(axis=1, ddof=1) / math.sqrt(both.shape[1])
+    return x, mean, noise
 
 
 def white_world_slab(samples: int, name: str = "slab"):

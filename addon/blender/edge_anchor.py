@@ -74,10 +74,11 @@ def monte_carlo_edge(stack: Stack, x_mm: np.ndarray, pixel_mm: float, photons: i
 
 def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, samples: int = 256,
              seed: int = 0, photons: int = 100_000, columns: int = 320, rows: int = 16,
-             half_width_mm: float = 10.5, quiet: bool = False) -> dict:
+             half_width_mm: float = 10.5, quiet: bool = False, strip: tuple[int, int] = (0, 0)) -> dict:
     """Bake each of ``models`` (keys of :data:`EDGE_MODELS`) for the three-band skin, render it across the edge
-    (``samples``, more for a dark skin: :data:`DARK_LIT`), compare with the Monte Carlo. Returns the figure's data and the metrics (fractions of the Monte Carlo's lit
-    level, per channel)."""
+    (``samples``, more for a dark skin: :data:`DARK_LIT`; ``strip``: more rows for the middle columns, see
+    :func:`.cycles_harness.render_edge`), compare with the Monte Carlo. Returns the figure's data and the metrics
+    (fractions of the Monte Carlo's lit level, per channel)."""
     from ..bake.bake import bake
     from . import render_scene as S
     from .cycles_harness import render_edge, specular_twin_material
@@ -92,7 +93,8 @@ def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, 
     samples = int(samples * min(4.0, max(1.0, (DARK_LIT / float(np.min(mc["lit"]))) ** 2)))
     ior = float(stack.layers[0].eta)
     out = {"x_mm": x, "mc": mc, "models": {}, "wavelengths_nm": list(wavelengths_nm), "samples": samples,
-           "pixel_mm": pixel, "rows": rows, "window_mm": list(WINDOW_MM), "pass_fraction": PASS_FRACTION}
+           "pixel_mm": pixel, "rows": rows, "strip": list(strip), "window_mm": list(WINDOW_MM),
+           "pass_fraction": PASS_FRACTION}
     targets = {}
     for model in models:
         if model in ("multipole", "dipole"):
@@ -114,7 +116,7 @@ def run_edge(params, wavelengths_nm, models, roughness: float, bake_model: str, 
         else:
             make = lambda m=model: S.baked_material(EDGE_MODELS[m], targets[m].to_json(), roughness, 1.0)  # noqa: E731
         xs, E, noise = render_edge(make, lambda: specular_twin_material("highlight", ior, roughness), half_width_mm,
-                                   columns, rows, samples, seed)
+                                   columns, rows, samples, seed, strip=tuple(strip))
         worst, floor = edge_difference(xs, E, mc["E"], mc["lit"], *WINDOW_MM, noise=noise)
         entry = {"label": EDGE_MODELS[model], "E": E, "noise": noise, "max_difference": worst,
                  "noise_fraction": floor, "render_s": round(time.time() - t1, 1)}

@@ -55,11 +55,14 @@ LABELS = {
 #: Quality changes resolution and samples only: every quality renders the preset's own physics (its g, its index
 #: with a dielectric surface, the same specular layer on every model).
 #: The draft fits 2 minutes on 2 cores: the reference's g = 0.8 walks behind a dielectric cost ~2 s per 1000 pixels
-#: at 64 samples here.
+#: at 64 samples here. The edge's middle 32 columns (±1.05 mm) get a strip of rows of their own: there a bin holds
+#: one or two columns, so 8 + 48 rows instead of 12 took fitzpatrick_iii's render noise from 1.1 to 0.6 % of the
+#: lit level for +5 % of the edge's render time (far out, a bin averages dozens of columns).
 QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 48, "closeup": (64, 40),
-                     "edge_samples": 512, "edge_rows": 12, "edge_photons": 60_000},
+                     "edge_samples": 512, "edge_rows": 8, "edge_strip": (32, 48), "edge_photons": 60_000},
            "final": {"resolution": (480, 300), "samples": 128, "reference_samples": 192, "closeup": (160, 100),
-                     "edge_samples": 2048, "edge_rows": 32, "edge_photons": 1_000_000}}
+                     "edge_samples": 2048, "edge_rows": 24, "edge_strip": (32, 128),
+                     "edge_photons": 1_000_000}}
 
 
 def check_seed(seed) -> int:
@@ -597,7 +600,8 @@ def run(params, preset_name: str | None, out_dir, models, resolution=None, sampl
 
         with stdout_to_stderr():
             e = run_edge(params, bands["wavelengths_nm"], edge_models, roughness, bake_model,
-                         q["edge_samples"], seed, q["edge_photons"], rows=q["edge_rows"], quiet=quiet)
+                         q["edge_samples"], seed, q["edge_photons"], rows=q["edge_rows"], quiet=quiet,
+                         strip=q["edge_strip"])
         metrics["edge"] = edge_metrics(e)
         edge_plot(out / "edge.png", e, f"{preset_name or 'skin'}: exitance across a shadow edge")
         steps.step("shadow-edge anchor")
