@@ -71,7 +71,7 @@ def test_cutting_a_medium_into_layers_changes_nothing(g):
 def test_single_scattering_total_closed_form(albedo):
     """Index-matched isotropic half-space, normal incidence: R₁ = (α/2)(1 − ln 2)."""
     total = bd.single_scattering_total(1 - albedo, albedo, 0.0, 1.0, math.inf)
-    assert total == pytest.approx(albedo / 2 * (1 - math.log(2)), rel=2e-3)
+    assert total == pytest.approx(albedo / 2 * (1 - math.log(2)), rel=1e-8)
 
 
 def test_single_scattering_anisotropic_against_angular_integral():
@@ -79,7 +79,26 @@ def test_single_scattering_anisotropic_against_angular_integral():
     g, alb = 0.8, 0.9
     p = lambda mu: (1 - g * g) / (4 * math.pi * (1 + g * g + 2 * g * mu) ** 1.5)  # noqa: E731
     exact = 2 * math.pi * alb * integrate.quad(lambda mu: p(mu) * mu / (1 + mu), 0, 1)[0]
-    assert bd.single_scattering_total(1 - alb, alb, g, 1.0, math.inf) == pytest.approx(exact, rel=3e-3)
+    assert bd.single_scattering_total(1 - alb, alb, g, 1.0, math.inf) == pytest.approx(exact, rel=1e-7)
+
+
+@pytest.mark.parametrize("case", [(0.5, 30.0, 0.8, 1.4, 0.1, None, 0.0), (0.5, 30.0, 0.8, 1.4, 0.1, 25.0, 0.4),
+                                  (0.05, 10.0, 0.0, 1.4, math.inf, None, 0.0), (1.0, 5.0, 0.9, 1.33, 0.02, None, 0.2),
+                                  (0.1, 100.0, 0.95, 1.4, 5.0, None, 0.0), (0.3, 20.0, -0.3, 1.0, 0.2, None, 0.0),
+                                  (0.3, 20.0, 0.5, 0.8, 0.2, None, 0.0)])
+def test_single_scattering_total_is_the_surface_integral_of_the_profile(case):
+    """Two methods for the once-scattered total under a Fresnel (smooth, rough) or index-matched face, thin and
+    thick layers, g from −0.3 to 0.95, η < 1 too: the total over exit directions against ∫ R_ss(r) 2πr dr, R_ss
+    from its own depth quadrature (:func:`single_scattering`, 96 nodes) at 320 Gauss nodes in ln r over 10⁻⁶–60
+    mean free paths. Within 2e-4."""
+    sa, ss, g, eta, d, st, rough = case
+    sigma_t = st or sa + ss
+    x, w = np.polynomial.legendre.leggauss(320)
+    lo, hi = math.log(1e-6 / sigma_t), math.log(60.0 / sigma_t)
+    r = np.exp(0.5 * (hi - lo) * x + 0.5 * (hi + lo))
+    f = bd.single_scattering(sa, ss, g, eta, d, r, n=96, sigma_t=st, roughness=rough)
+    surface = float(np.sum(f * 2 * np.pi * r * r * w) * 0.5 * (hi - lo))
+    assert bd.single_scattering_total(sa, ss, g, eta, d, st, rough) == pytest.approx(surface, rel=2e-4)
 
 
 
@@ -91,7 +110,7 @@ def test_single_scattering_of_thin_slabs_closed_form(tau):
     sigma_t, albedo = 2.0, 0.8
     exact = integrate.quad(lambda mu: 2 * mu * albedo / (4 * (1 + mu)) * -math.expm1(-tau * (1 + 1 / mu)), 0, 1)[0]
     total = bd.single_scattering_total(sigma_t * (1 - albedo), sigma_t * albedo, 0.0, 1.0, tau / sigma_t)
-    assert total == pytest.approx(exact, rel=1e-3)
+    assert total == pytest.approx(exact, rel=1e-7)
     r = np.concatenate([[0.0], np.geomspace(1e-6, 60.0, 4000)]) / sigma_t
     R = bd.single_scattering(sigma_t * (1 - albedo), sigma_t * albedo, 0.0, 1.0, tau / sigma_t, r, n=256)
     assert integrate.trapezoid(R * 2 * np.pi * r, r) == pytest.approx(exact, rel=2e-2)

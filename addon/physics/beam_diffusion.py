@@ -403,6 +403,9 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
 #: its value at one mean free path (16 per decade: 4e-4).
 SS_PER_DECADE = 32
 SS_TABLE_RANGE = (1e-6, 59.5)
+#: Below SS_NEAR_FIELD mean free paths r R_ss tends to a constant (R_ss ∝ 1/r), smooth in ln r: SS_NEAR_PER_DECADE
+#: nodes per decade there (the same accuracy, tests; 29 % fewer exact evaluations per table).
+SS_NEAR_FIELD, SS_NEAR_PER_DECADE = 1e-3, 8
 
 
 @lru_cache(maxsize=256)
@@ -415,8 +418,9 @@ def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: floa
     from scipy.interpolate import CubicSpline
 
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
-    lo, hi = (math.log10(x / st) for x in SS_TABLE_RANGE)
-    r = np.logspace(lo, hi, int(math.ceil((hi - lo) * SS_PER_DECADE)) + 1)
+    lo, mid, hi = (math.log10(x / st) for x in (SS_TABLE_RANGE[0], SS_NEAR_FIELD, SS_TABLE_RANGE[1]))
+    r = np.concatenate([np.logspace(lo, mid, int(math.ceil((mid - lo) * SS_NEAR_PER_DECADE)) + 1)[:-1],
+                        np.logspace(mid, hi, int(math.ceil((hi - mid) * SS_PER_DECADE)) + 1)])
     cut = thickness_mm / math.sqrt(eta * eta - 1.0) if eta > 1.0 and math.isfinite(thickness_mm) else math.inf
     if roughness <= 0.0 and cut < r[-1]:
         return None
@@ -465,16 +469,39 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(n)
 
 
+#: Gauss–Legendre nodes per interval of exit cosines in :func:`single_scattering_total` (stable to 1e-8 from 32 to
+#: 128 on skin layers, smooth and rough faces).
+SS_TOTAL_NODES = 32
+
+
 @lru_cache(maxsize=4096)
 def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                             sigma_t: float | None = None, roughness: float = 0.0) -> float:
-    """∫ R_ss(r) 2πr dr by Gauss–Legendre in ln r over 1e-6…60 mean free paths (dimensionless)."""
+    """∫ R_ss(r) 2πr dr (dimensionless): the once-scattered light of :func:`single_scattering` integrated over the
+    exit direction instead of the surface (the same light, counted per direction μ = cos θ of the way out):
+
+        R₁ = ∫₀¹ 2π σs p(−μ) (1 − F(μ)) (1 − e^{−σt d (1 + 1/μ)}) / (σt (1 + 1/μ)) dμ,
+
+    the depth integral of σs e^{−σt t (1 + 1/μ)} done in closed form (Chandrasekhar's single-scattering reflection
+    for a normal beam). Gauss–Legendre on [μ_c, 1] in u with μ = μ_c + (1 − μ_c)u², which smooths the √ kink of
+    the Fresnel factor at the critical cosine μ_c; a rough face also lets light out below μ_c (its own interval).
+    Exact where the surface integral it replaces stopped at 10⁻⁶ and 60 mean free paths (against it: within
+    1e-4 on skin layers, 2e-3 for a film 10⁻³ mean free paths thick whose grazing light leaves beyond 60)."""
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     if st <= 0 or sigma_s <= 0:
         return 0.0
-    x, wq = _gauss_legendre(160)
-    lo, hi = np.log(1e-6 / st), np.log(60.0 / st)
-    ln_r = 0.5 * (hi - lo) * x + 0.5 * (hi + lo)
-    r = np.exp(ln_r)
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
-    return float(np.sum(f * 2 * np.pi * r * r * wq) * 0.5 * (hi - lo))
+    mu_c = math.sqrt(1.0 - 1.0 / (eta * eta)) if eta > 1.0 else 0.0
+    x, w = _gauss_legendre(SS_TOTAL_NODES)
+    u, wu = 0.5 * (x + 1.0), 0.5 * w
+    intervals = [(mu_c + (1.0 - mu_c) * u * u, 2.0 * (1.0 - mu_c) * u * wu)]
+    if roughness > 0.0 and mu_c > 0.0:
+        intervals.append((mu_c * u, mu_c * wu))
+    total = 0.0
+    for mu, w_mu in intervals:
+        out = 1.0 - (rough_exit_reflectance(mu, eta, roughness) if roughness > 0 else fresnel_unpolarised(mu, eta))
+        denom = 1.0 + g * g + 2.0 * g * mu  # scattering angle between the beam (down) and the way out: cos = −μ
+        phase = (1.0 - g * g) / (4.0 * np.pi * denom * np.sqrt(denom))
+        a = st * (1.0 + 1.0 / mu)
+        depth = -np.expm1(-a * thickness_mm) / a if math.isfinite(thickness_mm) else 1.0 / a
+        total += float(np.sum(2.0 * np.pi * sigma_s * phase * out * depth * w_mu))
+    return total
