@@ -357,10 +357,12 @@ def slab(k: np.ndarray, sigma_t: float, sigma_s: float, phases, q: Quadrature, t
                           _scattering_operators(phases, q), _streaming_of(q), q, thickness_mm)
 
 
-#: Layers (one channel, one angular setting) whose operators :func:`layer_slabs` keeps, per frequency: enough for
-#: both layers of a 21-wavelength skin at the profile's setting and at the totals' (~0.3 MB per layer at 30
-#: frequencies), so a slider or a lookup sample re-solves only the layer it changes.
-LAYER_CACHE_SIZE = 128
+#: Layers (one channel, one angular setting) whose operators :func:`layer_slabs` keeps, per frequency, so a slider
+#: or a lookup sample re-solves only the layer it changes. A 21-wavelength skin holds 84 (both layers at the
+#: profile's setting and at the totals'); 256 keep a bake's own layers through its four melanin samples, so the
+#: hemoglobin samples after them reuse its epidermis (128 had evicted it: 711 epidermis solves in the hemoglobin
+#: map instead of 70, that map 17 % slower). Measured 20 MB full (an epidermis at 30 frequencies ~0.3 MB).
+LAYER_CACHE_SIZE = 256
 _LAYER_CACHE: OrderedDict = OrderedDict()
 _LAYER_LOCK = threading.Lock()
 
