@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 
 import numpy as np
+
+# generated physics tables (addon/physics/halfspace_table.py) go to a folder of this run, not the user's cache
+os.environ.setdefault("MULTILAYER_SKIN_CACHE", tempfile.mkdtemp(prefix="mls-test-cache-"))
 
 
 def fdr_egan_hilgeman(eta: float) -> float:

@@ -61,6 +61,15 @@ def user_preset_dir():
         return user_dir()
 
 
+def user_cache_dir():
+    """Where the physics keeps its generated tables: the extension's user directory inside Blender (None outside
+    it: the physics' own default)."""
+    try:
+        return bpy.utils.extension_path_user(EXTENSION_PACKAGE, path="cache", create=True)
+    except (ValueError, AttributeError, RuntimeError):
+        return None
+
+
 @dataclass(frozen=True)
 class BakeInputs:
     """Everything a bake reads from Blender, taken on the main thread so :func:`compute_bake` can run in a

@@ -298,8 +298,15 @@ CLASSES = (MLS_SkinSettings,)
 
 
 def register() -> None:
+    from ..physics import halfspace_table
+    from .material_bake import user_cache_dir
+
     bpy.types.Material.multilayer_skin = bpy.props.PointerProperty(type=MLS_SkinSettings)
+    halfspace_table.set_cache_dir(user_cache_dir())  # the physics' tables in the extension's user directory
 
 
 def unregister() -> None:
+    from ..physics import halfspace_table
+
+    halfspace_table.set_cache_dir(None)
     del bpy.types.Material.multilayer_skin

@@ -54,6 +54,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import InputError
+from . import halfspace_table
 from .beam_diffusion import single_scattering_fast, single_scattering_total
 from .blas import one_blas_thread
 from .discrete_ordinates import slab_operators
@@ -394,8 +395,22 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
             groups.setdefault(media[i][2], []).append(i)
         for g_value, members in groups.items():
             sel = np.array(members)
-            new = _slab_elements(k[sel], st[sel], ss[sel], _scattering_of(q.n_mu, q.n_phi, mu_c, g_value),
-                                 _streaming(q.n_mu, q.n_phi, mu_c), q, thickness_mm)
+            key = (q.n_mu, q.n_phi, mu_c, g_value)
+            ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
+            if semi and halfspace_table.table(key, halfspace_solver(key)) is not None:  # the default dermis
+                omega = np.divide(ss[sel], st[sel], out=np.zeros(sel.size), where=st[sel] > 0)
+                kappa = np.divide(k[sel], st[sel], out=np.full(sel.size, np.inf), where=st[sel] > 0)
+                hit = halfspace_table.covered(omega, kappa)
+                R, u = np.zeros((sel.size, q.mu.size, q.mu.size)), np.zeros((sel.size, q.mu.size))
+                if hit.any():
+                    R[hit], u[hit] = halfspace_table.lookup(key, halfspace_solver(key), omega[hit], kappa[hit])
+                if not hit.all():
+                    rest = sel[~hit]
+                    direct = _slab_elements(k[rest], st[rest], ss[rest], ops, streaming, q, thickness_mm)
+                    R[~hit], u[~hit] = direct.R, direct.u
+                new = Slab(R, None, u, None, None)
+            else:
+                new = _slab_elements(k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
             with _LAYER_LOCK:
                 for j, i in enumerate(members):
                     nodes_of[media[i]][kk[i]] = (new.R[j], None if semi else new.T[j], new.u[j],
@@ -405,6 +420,21 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     if semi:
         return Slab(R, np.zeros_like(R), u, np.zeros_like(u), np.zeros(k.size))
     return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]), np.exp(-st * thickness_mm))
+
+
+def halfspace_solver(key):
+    """solve(ω, κ) → (R, u) of half-spaces at σt = 1 for ``key`` = (N_μ, N_φ, μ_c, g), in chunks over the worker
+    threads: what :mod:`.halfspace_table` tabulates."""
+    n_mu, n_phi, mu_c, g = key
+    q, ops, streaming = quadrature(n_mu, n_phi, mu_c), _scattering_of(*key), _streaming(n_mu, n_phi, mu_c)
+
+    def solve(omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        chunks = np.array_split(np.arange(omega.size), max(1, omega.size // 512))
+        parts = in_parallel(lambda i: _slab_elements(kappa[i], np.ones(i.size), omega[i], ops, streaming, q,
+                                                     math.inf), chunks)
+        return np.concatenate([p.R for p in parts]), np.concatenate([p.u for p in parts])
+
+    return solve
 
 
 def clear_layer_cache() -> None:

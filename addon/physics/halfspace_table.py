@@ -1,0 +1,179 @@
+"""Operators of a semi-infinite layer read from a table in (albedo, k/σt) instead of one eigen-decomposition each.
+
+A half-space's reflection operator R and beam response u (:func:`.transport.layer_slabs`, real basis) do not
+depend on its extinction σt by itself: the generator scales as σt [M⁻¹ − ω S + κ J] with ω = σs/σt and κ = k/σt, so
+for a given quadrature and phase function R and u are functions of (ω, κ) alone. For the product's default skin
+(the directions, critical cosine and Henyey–Greenstein g of :data:`TABLE_KEYS`), the dermis of every profile is
+such a half-space at ~30 frequencies per wavelength: half the eigenproblems of a profile. This module tabulates
+R, u on a lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0)
+and y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 6900
+half-spaces, 1.3 s on 2 idle cores), kept on disk in the user cache (:func:`cache_dir`, 17 MB), and interpolated
+by cubic Lagrange polynomials in both variables (4 × 4 nodes).
+
+Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10⁻⁶, κ from 10⁻⁵ to 10³: R within
+7.3e-5 and u within 1.5e-4 of their largest entry at 8 nodes per decade of (1 − ω)/ω and 16 per decade of κ, the
+worst at ω ≈ 0.3–0.4 (12 per decade of κ: 1.1e-4 / 1.4e-4; 8: 5.5e-4 / 7e-4); the profiles of fitzpatrick_i, iii
+and vi within 1.1e-5 of the direct ones, totals unchanged (they come from the azimuth-averaged solve). Elements
+outside the range (ω < 0.3, κ > 10³) are solved directly; below κ = 10⁻⁴ the operators are blended linearly with
+their κ = 0 values (a row of its own).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+#: (N_μ, N_φ, critical cosines of the faces, g) for which a half-space table is kept: the default setting
+#: (transport.SETTINGS' first row) under the default skin's face (η 1.4 against air) with its g = 0.8.
+TABLE_KEYS = {(4, 6, (round(math.sqrt(1.0 - 1.0 / (1.4 * 1.4)), 12),), 0.8)}
+#: Off: every half-space is solved directly (the tests' second method, the bench's comparison).
+ENABLED = True
+#: Lattice: nodes per decade of (1 − ω)/ω and of κ, and the range covered (three extra nodes each side).
+OMEGA_PER_DECADE, KAPPA_PER_DECADE = 8, 16
+OMEGA_RANGE = (0.3, 1.0 - 1e-6)
+KAPPA_RANGE = (1e-4, 1e3)
+#: Bumped whenever the solver or the lattice changes, so an old cache file is never read.
+FORMAT = 1
+
+_TABLES: dict = {}
+_LOCK = threading.Lock()
+_DIR: list = [None]
+
+
+def set_cache_dir(path) -> None:
+    """Keep the tables in ``path`` (the Blender extension's user directory, set at register); None: the default."""
+    _DIR[0] = None if path is None else Path(path)
+
+
+def cache_dir() -> Path:
+    """Where the tables are kept: :func:`set_cache_dir`'s folder, else ``$MULTILAYER_SKIN_CACHE``, else the
+    platform's user cache folder."""
+    if _DIR[0] is not None:
+        return _DIR[0]
+    if os.environ.get("MULTILAYER_SKIN_CACHE"):
+        return Path(os.environ["MULTILAYER_SKIN_CACHE"])
+    if os.name == "nt":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "multilayer_skin"
+
+
+def _axes() -> tuple[np.ndarray, np.ndarray]:
+    """Lattice nodes: x = ln((1 − ω)/ω) increasing (ω from 1 − 10⁻⁶ down to 0.3) and y = ln κ."""
+    dx, dy = math.log(10) / OMEGA_PER_DECADE, math.log(10) / KAPPA_PER_DECADE
+    x_lo, x_hi = (math.log((1 - w) / w) for w in (OMEGA_RANGE[1], OMEGA_RANGE[0]))
+    y_lo, y_hi = (math.log(k) for k in KAPPA_RANGE)
+    x = x_lo + dx * np.arange(-3, math.ceil((x_hi - x_lo) / dx) + 4)
+    y = y_lo + dy * np.arange(-3, math.ceil((y_hi - y_lo) / dy) + 4)
+    return x, y
+
+
+def _generate(solve) -> dict:
+    """R (X, Y, N, N) and u (X, Y, N) on the lattice, R0 (X, N, N) and u0 (X, N) at κ = 0, from ``solve(ω, κ)`` → (R,
+    u) of half-spaces at σt = 1 (the transport solver itself; stored float32: 6e-8 relative, far below the
+    interpolation's error)."""
+    x, y = _axes()
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    R, u = solve((1.0 / (1.0 + np.exp(X))).ravel(), np.exp(Y).ravel())
+    R0, u0 = solve(1.0 / (1.0 + np.exp(x)), np.zeros(x.size))
+    N = u.shape[-1]
+    return {"R": R.reshape(x.size, y.size, N, N).astype(np.float32),
+            "u": u.reshape(x.size, y.size, N).astype(np.float32),
+            "R0": R0.astype(np.float32), "u0": u0.astype(np.float32)}
+
+
+def _file_for(key) -> Path:
+    tag = hashlib.sha1(repr((FORMAT, key, OMEGA_PER_DECADE, KAPPA_PER_DECADE, OMEGA_RANGE, KAPPA_RANGE))
+                       .encode()).hexdigest()[:16]
+    return cache_dir() / f"halfspace_{tag}.npz"
+
+
+def table(key, solve) -> dict | None:
+    """The table of ``key`` (from memory, the cache file, or generated with ``solve`` — :func:`_generate` — and
+    saved); None for a key without one."""
+    if not ENABLED or key not in TABLE_KEYS:
+        return None
+    with _LOCK:
+        if key in _TABLES:
+            return _TABLES[key]
+        path = _file_for(key)
+        data = None
+        try:
+            with np.load(path) as f:
+                data = {name: f[name] for name in ("R", "u", "R0", "u0")}
+        except (OSError, KeyError, ValueError, EOFError):
+            pass
+        x, y = _axes()
+        if data is None or data["R"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size:
+            data = _generate(solve)
+            _save(path, data)
+        _TABLES[key] = data
+        return data
+
+
+def _save(path: Path, data) -> None:
+    """Write the table atomically (a temporary file renamed); a cache that cannot be written is skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **data)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def clear_memory() -> None:
+    """Forget the tables held in memory (the files stay)."""
+    with _LOCK:
+        _TABLES.clear()
+
+
+def _weights(t: np.ndarray) -> np.ndarray:
+    """Cubic Lagrange weights (E, 4) on nodes −1, 0, 1, 2 for the fractional position t ∈ [0, 1)."""
+    return np.stack([-t * (t - 1) * (t - 2) / 6, (t + 1) * (t - 1) * (t - 2) / 2,
+                     -(t + 1) * t * (t - 2) / 2, (t + 1) * t * (t - 1) / 6], axis=-1)
+
+
+def covered(omega: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+    """Which elements the table answers (ω and κ in range, κ = 0 included)."""
+    return (omega >= OMEGA_RANGE[0]) & (omega <= OMEGA_RANGE[1]) & (kappa >= 0.0) & (kappa <= KAPPA_RANGE[1])
+
+
+def lookup(key, solve, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R (E, N, N), u (E, N)) of half-spaces of albedo ω and k/σt = κ (all :func:`covered`) from the table
+    (``solve`` as for :func:`table`): cubic in both variables; below the first κ node, linear between κ = 0 and it
+    (each entry is even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸)."""
+    tab = table(key, solve)
+    x, y = _axes()
+    fx = (np.log((1.0 - omega) / omega) - x[0]) / (x[1] - x[0])
+    ix = np.floor(fx).astype(np.intp)
+    wx = _weights(fx - ix)
+    low = kappa < KAPPA_RANGE[0]
+    fy = (np.log(np.where(low, KAPPA_RANGE[0], kappa)) - y[0]) / (y[1] - y[0])
+    iy = np.where(low, 4, np.floor(fy).astype(np.intp))  # the first κ node in range is y[3]
+    wy = np.where(low[:, None], np.array([0.0, 1.0, 0.0, 0.0]), _weights(fy - iy))
+    R = np.zeros((omega.size, *tab["R"].shape[2:]))
+    u = np.zeros((omega.size, tab["u"].shape[2]))
+    for a in range(4):
+        for b in range(4):
+            w = wx[:, a] * wy[:, b]
+            R += w[:, None, None] * tab["R"][ix - 1 + a, iy - 1 + b]
+            u += w[:, None] * tab["u"][ix - 1 + a, iy - 1 + b]
+    if low.any():  # blend towards κ = 0: t = κ/κ₀
+        t = kappa[low] / KAPPA_RANGE[0]
+        R0 = sum(wx[low, a, None, None] * tab["R0"][ix[low] - 1 + a] for a in range(4))
+        u0 = sum(wx[low, a, None] * tab["u0"][ix[low] - 1 + a] for a in range(4))
+        R[low] = t[:, None, None] * R[low] + (1.0 - t)[:, None, None] * R0
+        u[low] = t[:, None] * u[low] + (1.0 - t)[:, None] * u0
+    return R, u

@@ -1,0 +1,104 @@
+"""The half-space table (addon/physics/halfspace_table.py): the default skin's dermis operators interpolated in
+(albedo, k/σt) instead of one eigen-decomposition each — against the direct solve at every point (the second
+method), in whole profiles, outside its range, and its cache file."""
+
+import math
+
+import numpy as np
+import pytest
+
+from multilayer_skin.addon.physics import halfspace_table as ht
+from multilayer_skin.addon.physics import transport as tr
+from multilayer_skin.addon.physics.layers import Layer, Stack
+from multilayer_skin.addon.physics.models import get_model
+from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS, load_library
+from multilayer_skin.addon.skin.spectral_profile import skin_profile
+
+KEY = next(iter(ht.TABLE_KEYS))
+
+
+SOLVE = tr.halfspace_solver(KEY)
+
+
+def _direct(omega, kappa):
+    """One eigen-decomposition per point, batch by batch (not the worker threads' chunks)."""
+    n_mu, n_phi, mu_c, g = KEY
+    s = tr._slab_elements(kappa, np.ones(omega.size), omega, tr._scattering_of(*KEY), tr._streaming(n_mu, n_phi, mu_c),
+                          tr.quadrature(n_mu, n_phi, mu_c), math.inf)
+    return s.R, s.u
+
+
+def test_table_matches_direct_solves():
+    """At 2000 random points over the whole range (ω 0.3 … 1 − 10⁻⁶, κ 10⁻⁶ … 10³, and κ = 0): R within 1e-4 and u
+    within 2e-4 of their largest entry, against the eigen-decomposition at that very point."""
+    rng = np.random.default_rng(7)
+    omega = 1.0 - np.exp(rng.uniform(math.log(1e-6), math.log(0.7), 2000))
+    kappa = np.exp(rng.uniform(math.log(1e-6), math.log(1e3), 2000))
+    kappa[:50] = 0.0
+    assert ht.covered(omega, kappa).all()
+    R, u = ht.lookup(KEY, SOLVE, omega, kappa)
+    R_d, u_d = _direct(omega, kappa)
+    scale_R = np.abs(R_d).reshape(R_d.shape[0], -1).max(axis=1)
+    assert np.all(np.abs(R - R_d).reshape(R.shape[0], -1).max(axis=1) <= 1e-4 * scale_R)
+    assert np.all(np.abs(u - u_d).max(axis=1) <= 2e-4 * np.abs(u_d).max(axis=1))
+
+
+@pytest.mark.parametrize("preset", ["fitzpatrick_i", "fitzpatrick_iii", "fitzpatrick_vi"])
+def test_profiles_with_the_table_equal_direct_ones(preset, monkeypatch):
+    """A whole transport skin profile with the dermis from the table against the same with every half-space solved
+    directly: totals equal (they come from the azimuth-averaged solve) and R(r) within 1e-4 wherever it is above
+    10⁻⁶ of its peak."""
+    skin = load_library("/nonexistent").get(preset).skin
+    out = {}
+    for enabled in (False, True):
+        monkeypatch.setattr(ht, "ENABLED", enabled)
+        get_model("transport").clear_caches()
+        out[enabled] = skin_profile(skin, model="transport", roughness=DEFAULT_ROUGHNESS)[0]
+    get_model("transport").clear_caches()
+    a, b = out[False], out[True]
+    assert np.allclose(b.R_total, a.R_total, rtol=1e-12)
+    keep = a.R > 1e-6 * a.R.max(axis=1, keepdims=True)
+    assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-4
+
+
+def test_outside_the_range_is_solved_directly(monkeypatch):
+    """A dermis absorbing so strongly that its δ-M albedo is below 0.3 (and one in range beside it, at another
+    wavelength) gives the direct solve's spectra exactly where the table has no answer."""
+    derm = Layer.create([50.0, 0.02], sigma_s=[10.0, 20.0], g=[0.8, 0.8], thickness_mm=math.inf, eta=1.4)
+    epi = Layer.create([0.5, 0.5], sigma_s=[30.0, 30.0], g=[0.8, 0.8], thickness_mm=0.08, eta=1.4)
+    stack = Stack((epi, derm), 1.0)
+    k = np.array([0.0, 0.3, 3.0, 30.0])
+    out = {}
+    for enabled in (False, True):
+        monkeypatch.setattr(ht, "ENABLED", enabled)
+        tr.clear_layer_cache()
+        out[enabled] = tr.stack_spectra_batch(stack, np.array([0, 0, 0, 0, 1, 1, 1, 1]), np.tile(k, 2), 4, 6)[0]
+    tr.clear_layer_cache()
+    assert np.array_equal(out[True][:4], out[False][:4])
+    assert np.allclose(out[True][4:], out[False][4:], rtol=1e-4)
+
+
+def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):
+    """A small lattice (fast): generated once and written to the cache folder, read back equal; a corrupt file is
+    regenerated, and an unwritable folder only costs the file (the table still answers)."""
+    monkeypatch.setattr(ht, "OMEGA_PER_DECADE", 2)
+    monkeypatch.setattr(ht, "KAPPA_PER_DECADE", 2)
+    monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(tmp_path))
+    ht.clear_memory()
+    try:
+        first = ht.table(KEY, SOLVE)
+        path = ht._file_for(KEY)
+        assert path.exists() and path.parent == tmp_path
+        ht.clear_memory()
+        again = ht.table(KEY, SOLVE)
+        assert all(np.array_equal(first[n], again[n]) for n in first)
+        path.write_bytes(b"not a table")
+        ht.clear_memory()
+        assert np.array_equal(ht.table(KEY, SOLVE)["R"], first["R"])
+        blocked = tmp_path / "file"
+        blocked.write_text("")
+        monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(blocked / "sub"))
+        ht.clear_memory()
+        assert np.array_equal(ht.table(KEY, SOLVE)["u"], first["u"])
+    finally:
+        ht.clear_memory()
