@@ -79,8 +79,9 @@ def test_outside_the_range_is_solved_directly(monkeypatch):
 
 
 def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):
-    """A small lattice (fast): generated once and written to the cache folder, read back equal; a corrupt file is
-    regenerated, and an unwritable folder only costs the file (the table still answers)."""
+    """A small lattice (fast): generated once and written to the cache folder, read back equal; a corrupt file and
+    one whose values are not the current solver's are regenerated, and an unwritable folder only costs the file
+    (the table still answers)."""
     monkeypatch.setattr(ht, "OMEGA_PER_DECADE", 2)
     monkeypatch.setattr(ht, "KAPPA_PER_DECADE", 2)
     monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(tmp_path))
@@ -93,6 +94,12 @@ def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):
         again = ht.table(KEY, SOLVE)
         assert all(np.array_equal(first[n], again[n]) for n in first)
         path.write_bytes(b"not a table")
+        ht.clear_memory()
+        assert np.array_equal(ht.table(KEY, SOLVE)["R"], first["R"])
+        with np.load(path) as f:  # a file from another solver (its values 1 % off): regenerated, not trusted
+            stale = {name: f[name] for name in f.files}
+        stale["R"] = stale["R"] * np.float32(1.01)
+        np.savez(path, **stale)
         ht.clear_memory()
         assert np.array_equal(ht.table(KEY, SOLVE)["R"], first["R"])
         blocked = tmp_path / "file"

@@ -113,12 +113,26 @@ def table(key, solve) -> dict | None:
                 data = {name: f[name] for name in ("R", "u", "R0", "u0")}
         except (OSError, KeyError, ValueError, EOFError):
             pass
-        x, y = _axes()
-        if data is None or data["R"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size:
+        if data is None or not _agrees(data, solve):
             data = _generate(solve)
             _save(path, data)
         _TABLES[key] = data
         return data
+
+
+def _agrees(data: dict, solve) -> bool:
+    """Whether a table read from disk has this lattice's shape and, at three of its nodes solved afresh, the
+    current solver's values (within float32 rounding): a file from another lattice or an older solver is
+    regenerated, not trusted."""
+    x, y = _axes()
+    if data["R"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size:
+        return False
+    nodes = [(x.size // 2, y.size // 2), (3, y.size - 4), (x.size - 4, 3)]
+    ix, iy = (np.array(v) for v in zip(*nodes))
+    R, u = solve(1.0 / (1.0 + np.exp(x[ix])), np.exp(y[iy]))
+    scale = max(float(np.abs(R).max()), float(np.abs(u).max()))
+    return bool(np.allclose(data["R"][ix, iy], R, rtol=0, atol=1e-6 * scale)
+                and np.allclose(data["u"][ix, iy], u, rtol=0, atol=1e-6 * scale))
 
 
 def _save(path: Path, data) -> None:
