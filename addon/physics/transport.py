@@ -15,7 +15,8 @@ reflection and transmission matrices come from the eigenmodes of its
 discrete-ordinates equations (:mod:`.discrete_ordinates`, the DISORT reduction,
 with the transverse phase e^{−ikx} in the extinction): exact for the
 discretised directions at any optical thickness, a half-space in one step.
-Layers are then added (van de Hulst 1980), bottom-up onto a half-space.
+Layers are then added (van de Hulst 1980), bottom-up onto a half-space (at the default setting under the
+default skin's face, the half-space's operators come from a table in (albedo, k/σt): :mod:`.halfspace_table`).
 Both faces reflect with the Fresnel factor of each direction (total
 internal reflection included); the beam bounces between them. A rough top face
 (``Stack.roughness``, GGX) reflects each direction with its rough internal
@@ -373,7 +374,7 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     """Operators of one layer for a batch of elements (k, σt, σs, g each (E,): the δ-M-scaled medium of a channel
     at a frequency), each frequency's operators remembered per medium, so a stack that changes one layer (a lookup
     sample, a slider) re-solves only that layer at the frequencies both share. The missing elements of every
-    medium are solved in one batch."""
+    medium are solved in one batch; a half-space with a :mod:`.halfspace_table` is read from it instead."""
     k, st, ss, gg = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s, g))
     semi = math.isinf(thickness_mm)
     media = list(zip(st.tolist(), ss.tolist(), gg.tolist()))
