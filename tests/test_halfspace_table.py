@@ -36,7 +36,7 @@ def test_table_matches_direct_solves():
     kappa = np.exp(rng.uniform(math.log(1e-6), math.log(1e3), 2000))
     kappa[:50] = 0.0
     assert ht.covered(omega, kappa).all()
-    R, u = ht.lookup(KEY, SOLVE, omega, kappa)
+    R, u = ht.lookup(ht.table(KEY, SOLVE), omega, kappa)
     R_d, u_d = _direct(omega, kappa)
     scale_R = np.abs(R_d).reshape(R_d.shape[0], -1).max(axis=1)
     assert np.all(np.abs(R - R_d).reshape(R.shape[0], -1).max(axis=1) <= 1e-4 * scale_R)

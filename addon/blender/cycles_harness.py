@@ -385,9 +385,8 @@ def render_edge(make_material, make_highlight=None, half_width_mm: float = 10.5,
         sc.render.resolution_x, sc.render.resolution_y = strip_columns, strip_rows
         sc.camera.data.ortho_scale = strip_columns * pixel
         sc.cycles.seed = seed + 7919  # rows of their own
-        both = np.concatenate([img[..., (columns - strip_columns) // 2: (columns + strip_columns) // 2], frame()],
-                              axis=1)
         mid = slice((columns - strip_columns) // 2, (columns + strip_columns) // 2)
+        both = np.concatenate([img[..., mid], frame()], axis=1)
         mean[:, mid], noise[:, mid] = both.mean(axis=1), both.std(axis=1, ddof=1) / math.sqrt(both.shape[1])
     return x, mean, noise
 

@@ -57,7 +57,7 @@ LABELS = {
 #: The draft fits 2 minutes on 2 cores: the reference's g = 0.8 walks behind a dielectric cost ~2 s per 1000 pixels
 #: at 64 samples here. The edge's middle 32 columns (±1.05 mm) get a strip of rows of their own: there a bin holds
 #: one or two columns, so 8 + 48 rows instead of 12 took fitzpatrick_iii's render noise from 1.1 to 0.6 % of the
-#: lit level for +5 % of the edge's render time (far out, a bin averages dozens of columns).
+#: lit level for ~20 % more edge render time (far out, a bin averages dozens of columns).
 QUALITY = {"draft": {"resolution": (192, 120), "samples": 32, "reference_samples": 48, "closeup": (64, 40),
                      "edge_samples": 512, "edge_rows": 8, "edge_strip": (32, 48), "edge_photons": 60_000},
            "final": {"resolution": (480, 300), "samples": 128, "reference_samples": 192, "closeup": (160, 100),

@@ -164,11 +164,10 @@ def covered(omega: np.ndarray, kappa: np.ndarray) -> np.ndarray:
     return (omega >= OMEGA_RANGE[0]) & (omega <= OMEGA_RANGE[1]) & (kappa >= 0.0) & (kappa <= KAPPA_RANGE[1])
 
 
-def lookup(key, solve, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R (E, N, N), u (E, N)) of half-spaces of albedo ω and k/σt = κ (all :func:`covered`) from the table
-    (``solve`` as for :func:`table`): cubic in both variables; below the first κ node, linear between κ = 0 and it
-    (each entry is even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸)."""
-    tab = table(key, solve)
+def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R (E, N, N), u (E, N)) of half-spaces of albedo ω and k/σt = κ (all :func:`covered`) from the table ``tab``
+    (:func:`table`): cubic in both variables; below the first κ node, linear between κ = 0 and it (each entry is
+    even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸)."""
     x, y = _axes()
     fx = (np.log((1.0 - omega) / omega) - x[0]) / (x[1] - x[0])
     ix = np.floor(fx).astype(np.intp)

@@ -398,18 +398,9 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
             sel = np.array(members)
             key = (q.n_mu, q.n_phi, mu_c, g_value)
             ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
-            if semi and halfspace_table.table(key, halfspace_solver(key)) is not None:  # the default dermis
-                omega = np.divide(ss[sel], st[sel], out=np.zeros(sel.size), where=st[sel] > 0)
-                kappa = np.divide(k[sel], st[sel], out=np.full(sel.size, np.inf), where=st[sel] > 0)
-                hit = halfspace_table.covered(omega, kappa)
-                R, u = np.zeros((sel.size, q.mu.size, q.mu.size)), np.zeros((sel.size, q.mu.size))
-                if hit.any():
-                    R[hit], u[hit] = halfspace_table.lookup(key, halfspace_solver(key), omega[hit], kappa[hit])
-                if not hit.all():
-                    rest = sel[~hit]
-                    direct = _slab_elements(k[rest], st[rest], ss[rest], ops, streaming, q, thickness_mm)
-                    R[~hit], u[~hit] = direct.R, direct.u
-                new = Slab(R, None, u, None, None)
+            tab = halfspace_table.table(key, halfspace_solver(key)) if semi else None  # the default dermis
+            if tab is not None:
+                new = _halfspace_from_table(tab, k[sel], st[sel], ss[sel], ops, streaming, q)
             else:
                 new = _slab_elements(k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
             with _LAYER_LOCK:
@@ -421,6 +412,22 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     if semi:
         return Slab(R, np.zeros_like(R), u, np.zeros_like(u), np.zeros(k.size))
     return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]), np.exp(-st * thickness_mm))
+
+
+def _halfspace_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, streaming,
+                          q: Quadrature) -> Slab:
+    """Half-space operators (R, u; T, d, e unused) of a batch of elements from a :mod:`.halfspace_table` table, the
+    elements outside its range solved directly."""
+    omega = np.divide(sigma_s, sigma_t, out=np.zeros(k.size), where=sigma_t > 0)
+    kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
+    hit = halfspace_table.covered(omega, kappa)
+    R, u = np.zeros((k.size, q.mu.size, q.mu.size)), np.zeros((k.size, q.mu.size))
+    if hit.any():
+        R[hit], u[hit] = halfspace_table.lookup(tab, omega[hit], kappa[hit])
+    if not hit.all():
+        direct = _slab_elements(k[~hit], sigma_t[~hit], sigma_s[~hit], ops, streaming, q, math.inf)
+        R[~hit], u[~hit] = direct.R, direct.u
+    return Slab(R, None, u, None, None)
 
 
 def halfspace_solver(key):
