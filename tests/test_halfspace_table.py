@@ -1,6 +1,7 @@
-"""The half-space table (addon/physics/halfspace_table.py): the default skin's dermis operators interpolated in
-(albedo, k/σt) instead of one eigen-decomposition each — against the direct solve at every point (the second
-method), in whole profiles, outside its range, and its cache file."""
+"""The half-space table (addon/physics/halfspace_table.py): the default skin's dermis operators, and the
+half-space reflection its epidermis is built from, interpolated in (albedo, k/σt) instead of one
+eigen-decomposition each — against the direct solve at every point (the second method), in whole profiles,
+outside its range, and its cache file."""
 
 import math
 
@@ -11,6 +12,7 @@ from multilayer_skin.addon.physics import halfspace_table as ht
 from multilayer_skin.addon.physics import transport as tr
 from multilayer_skin.addon.physics.layers import Layer, Stack
 from multilayer_skin.addon.physics.models import get_model
+from multilayer_skin.addon.skin.parameters import skin_stack
 from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS, load_library
 from multilayer_skin.addon.skin.spectral_profile import skin_profile
 
@@ -29,8 +31,8 @@ def _direct(omega, kappa):
 
 
 def test_table_matches_direct_solves():
-    """At 2000 random points over the whole range (ω 0.3 … 1 − 10⁻⁶, κ 10⁻⁶ … 10³, and κ = 0): R within 1e-4 and u
-    within 2e-4 of their largest entry, against the eigen-decomposition at that very point."""
+    """At 2000 random points over the whole range (ω 0.3 … 1 − 10⁻⁶, κ 10⁻⁶ … 10³, and κ = 0): R and u within 5e-5
+    of their largest entry (measured 2.3e-5 / 3.1e-5), against the eigen-decomposition at that very point."""
     rng = np.random.default_rng(7)
     omega = 1.0 - np.exp(rng.uniform(math.log(1e-6), math.log(0.7), 2000))
     kappa = np.exp(rng.uniform(math.log(1e-6), math.log(1e3), 2000))
@@ -39,8 +41,8 @@ def test_table_matches_direct_solves():
     R, u = ht.lookup(ht.table(KEY, SOLVE), omega, kappa)
     R_d, u_d = _direct(omega, kappa)
     scale_R = np.abs(R_d).reshape(R_d.shape[0], -1).max(axis=1)
-    assert np.all(np.abs(R - R_d).reshape(R.shape[0], -1).max(axis=1) <= 1e-4 * scale_R)
-    assert np.all(np.abs(u - u_d).max(axis=1) <= 2e-4 * np.abs(u_d).max(axis=1))
+    assert np.all(np.abs(R - R_d).reshape(R.shape[0], -1).max(axis=1) <= 5e-5 * scale_R)
+    assert np.all(np.abs(u - u_d).max(axis=1) <= 5e-5 * np.abs(u_d).max(axis=1))
 
 
 @pytest.mark.parametrize("preset", ["fitzpatrick_i", "fitzpatrick_iii", "fitzpatrick_vi"])
@@ -62,20 +64,47 @@ def test_profiles_with_the_table_equal_direct_ones(preset, monkeypatch):
 
 
 def test_outside_the_range_is_solved_directly(monkeypatch):
-    """A dermis absorbing so strongly that its δ-M albedo is below 0.3 (and one in range beside it, at another
-    wavelength) gives the direct solve's spectra exactly where the table has no answer."""
-    derm = Layer.create([50.0, 0.02], sigma_s=[10.0, 20.0], g=[0.8, 0.8], thickness_mm=math.inf, eta=1.4)
-    epi = Layer.create([0.5, 0.5], sigma_s=[30.0, 30.0], g=[0.8, 0.8], thickness_mm=0.08, eta=1.4)
+    """Media absorbing so strongly that their δ-M albedo is below 0.3 (wavelength 0: the epidermis and the dermis;
+    wavelength 1: the dermis only) give the direct solve's spectra exactly where the table has no answer, and the
+    layers in range (wavelength 2) stay within the table's accuracy."""
+    derm = Layer.create([50.0, 50.0, 0.02], sigma_s=[10.0, 10.0, 20.0], g=[0.8] * 3, thickness_mm=math.inf, eta=1.4)
+    epi = Layer.create([80.0, 0.5, 0.5], sigma_s=[30.0] * 3, g=[0.8] * 3, thickness_mm=0.08, eta=1.4)
     stack = Stack((epi, derm), 1.0)
     k = np.array([0.0, 0.3, 3.0, 30.0])
     out = {}
     for enabled in (False, True):
         monkeypatch.setattr(ht, "ENABLED", enabled)
         tr.clear_layer_cache()
-        out[enabled] = tr.stack_spectra_batch(stack, np.array([0, 0, 0, 0, 1, 1, 1, 1]), np.tile(k, 2), 4, 6)[0]
+        out[enabled] = tr.stack_spectra_batch(stack, np.repeat([0, 1, 2], 4), np.tile(k, 3), 4, 6)[0]
     tr.clear_layer_cache()
     assert np.array_equal(out[True][:4], out[False][:4])
     assert np.allclose(out[True][4:], out[False][4:], rtol=1e-4)
+
+
+def test_a_finite_layer_from_the_table_equals_the_direct_solve(monkeypatch):
+    """The epidermis of fitzpatrick_iii at 21 wavelengths and 30 frequencies from the table's half-space (no
+    eigenproblem) against the eigenmode solve of each element: every operator within 5e-5 of its largest entry (the
+    table's own accuracy carried through; measured ≤ 2e-5); and an element the table path must not trust (here
+    every one, the resonance guard set to zero) is solved directly, exactly."""
+    from multilayer_skin.addon.physics import discrete_ordinates
+
+    stack = skin_stack(load_library("/nonexistent").get("fitzpatrick_iii").skin, np.linspace(380.0, 780.0, 21))
+    n_mu, n_phi, mu_c, g = KEY
+    sigma_t, sigma_s, gg, _ = tr._delta_m_media(stack.layers[0], tr.legendre_order(n_mu, n_phi))
+    assert np.all(gg == g)
+    k = np.tile(np.concatenate([[0.0], np.geomspace(0.01, 1e3, 29)]), 21)
+    st, ss = np.repeat(sigma_t, 30), np.repeat(sigma_s, 30)
+    d = float(stack.layers[0].thickness_mm)
+    args = (tr._scattering_of(*KEY), tr._streaming(n_mu, n_phi, mu_c), tr.quadrature(n_mu, n_phi, mu_c), d)
+    direct = tr._slab_elements(k, st, ss, *args)
+    tabled = tr._slab_from_table(ht.table(KEY, SOLVE), k, st, ss, *args)
+    for name in ("R", "T", "u", "d"):
+        a, b = getattr(direct, name), getattr(tabled, name)
+        scale = np.abs(a).reshape(a.shape[0], -1).max(axis=1)
+        assert np.all(np.abs(a - b).reshape(a.shape[0], -1).max(axis=1) <= 5e-5 * scale), name
+    monkeypatch.setattr(discrete_ordinates, "MAX_GROWTH", 0.0)
+    guarded = tr._slab_from_table(ht.table(KEY, SOLVE), k, st, ss, *args)
+    assert all(np.array_equal(getattr(direct, n), getattr(guarded, n)) for n in ("R", "T", "u", "d"))
 
 
 def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):

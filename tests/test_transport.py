@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from multilayer_skin.addon.errors import InputError
+from multilayer_skin.addon.physics import halfspace_table
 from multilayer_skin.addon.physics import transport as tr
 from multilayer_skin.addon.physics.adding_doubling import stack_totals
 from multilayer_skin.addon.physics.beam_diffusion import single_scattering
@@ -329,6 +330,64 @@ def test_slab_reflection_is_reciprocal():
         assert np.allclose(mine, added, atol=1e-10)
 
 
+def test_batched_matrix_exponential_against_closed_forms_and_scipy():
+    """The transport's own e^A (Padé 13 with scaling and squaring, per matrix): a rotation generator's exponential
+    is the rotation (closed form, angles up to 10³ rad), a nilpotent one's its finite Taylor series, the zero
+    matrix's the identity; and 300 random real and complex matrices, ‖A‖ from 10⁻⁶ to 10⁴, as scipy.linalg.expm
+    gives them (within 1e-12 of the largest entry)."""
+    import scipy.linalg
+    from multilayer_skin.addon.physics.expm import expm
+
+    angle = np.array([0.0, 1e-6, 0.5, 3.0, 1e3])
+    rot = np.zeros((5, 2, 2))
+    rot[:, 0, 1], rot[:, 1, 0] = -angle, angle
+    want = np.stack([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]).transpose(2, 0, 1)
+    assert np.allclose(expm(rot), want, rtol=0, atol=1e-12)
+    nil = np.array([[0.0, 2.0, 3.0], [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]])
+    assert np.allclose(expm(nil), np.eye(3) + nil + nil @ nil / 2, rtol=0, atol=1e-14)
+    assert np.allclose(expm(np.zeros((2, 4, 4))), np.eye(4)[None], rtol=0, atol=1e-15)
+    rng = np.random.default_rng(11)
+    scale = 10.0 ** rng.uniform(-6, 4, 300)[:, None, None]
+    decay = np.eye(6) * rng.uniform(1.0, 10.0, (300, 1, 6)) + 0.1 * rng.standard_normal((300, 6, 6))
+    real = -decay * scale  # decaying (diagonally dominant), like −A d of a slab
+    cplx = (rng.standard_normal((300, 6, 6)) + 1j * rng.standard_normal((300, 6, 6))) * np.minimum(scale, 30.0)
+    for A in (real, cplx):
+        mine, ref = expm(A), scipy.linalg.expm(A)
+        size = np.abs(ref).reshape(300, -1).max(axis=1)
+        assert np.all(np.abs(mine - ref).reshape(300, -1).max(axis=1) <= 1e-12 * size)
+
+
+@pytest.mark.parametrize("g", [0.0, 0.8, 0.95])
+def test_slab_from_its_half_space_equals_the_eigenmode_slab(g):
+    """Two ways to a finite slab's operators: the eigenmodes of the discrete-ordinates equations
+    (``slab_operators``) and the half-space's reflection R∞ carried down by e^{−(α − βR∞)z}
+    (``slab_from_halfspace``), over the hard cases: optical thickness 10⁻⁴ to 10³, albedo 0.01 to 1 − 10⁻⁹,
+    k from 0 to 10³ σt. Equal within 1e-8 of each operator's largest entry (1e-6 at τ = 10⁻⁴, where the operators
+    are O(τ) and the eigenmode route and adding the slab's two halves differ from each other as much)."""
+    from multilayer_skin.addon.physics.discrete_ordinates import slab_from_halfspace, slab_operators
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(4, 6, mu_c)
+    S, B, b_down, b_up = tr._scattering_operators(tr._phases(4, 6, mu_c, g), q)
+    inv_mu, transverse = tr._streaming_of(q)
+    omega = np.repeat([0.01, 0.5, 0.95, 0.999, 1.0 - 1e-9], 5)
+    kappa = np.tile([0.0, 1e-3, 0.3, 10.0, 1e3], 5)
+    st = np.full(omega.size, 20.0)
+    ss = omega * st
+    col = lambda x: x[:, None, None]  # noqa: E731
+    alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(kappa * st) * transverse[None]
+    beta, m_down, m_up = col(ss) * B[None], ss[:, None] * b_down[None], ss[:, None] * b_up[None]
+    R_inf = slab_operators(alpha, beta, m_down, m_up, st, math.inf)[0]
+    for tau in (1e-4, 0.05, 2.0, 50.0, 1e3):
+        d = tau / 20.0
+        eig = slab_operators(alpha, beta, m_down, m_up, st, d)
+        *prop, ok = slab_from_halfspace(alpha, beta, m_down, m_up, st, R_inf, d)
+        assert ok.all()
+        tol = 1e-6 if tau < 1e-3 else 1e-8
+        for a, b in zip(eig, prop):
+            scale = np.abs(a).reshape(a.shape[0], -1).max(axis=1)
+            assert np.all(np.abs(a - b).reshape(a.shape[0], -1).max(axis=1) <= tol * scale), tau
+
+
 def test_the_profile_says_where_its_near_field_is_resolved():
     """Issue #13 defect 6: the default directions under-resolve the multiply scattered near field. The profile's
     grid names the radius from which R(r) is within 5 % of the finest setting, and it is true there — while inside
@@ -400,7 +459,10 @@ def test_default_frequency_lattice_against_a_dense_full_one(monkeypatch):
     """The default lattice (:data:`SETTINGS`' 8 per decade, every 4th node outside [0.1/L, 2σt], a degree-7 spline
     in ln k) against every node of 32 per decade (the second method): R(r) within 0.5 % from 0.01 mm out wherever R
     is above 1e-3 of R(0.05 mm) and within 1.5 % down to 1e-5 of it (measured 0.37 % at both; a cubic spline on the
-    same nodes was 41 % off in the far tail), with a third of the solves; totals identical."""
+    same nodes was 41 % off in the far tail), with a third of the solves; totals identical. Every layer solved
+    directly (the half-space table's own error, ~1e-5 of the near field, is tested against the same direct solves
+    in tests/test_halfspace_table.py; at 32 per decade the lattice resolves its ripple)."""
+    monkeypatch.setattr(halfspace_table, "ENABLED", False)
     stack = skin_stack(load_library().get("fitzpatrick_vi").skin, (420.0, 440.0, 560.0, 700.0))
     r = np.concatenate([[0.0], np.geomspace(0.005, 20.0, 120)])
     default = compute_profile(stack, r, model="transport")

@@ -12,6 +12,8 @@ Each mode has a mirror image decaying from the bottom face, and the slab's opera
 solves (:func:`slab_operators`); a half-space is the limit where the mirror images vanish. This is exact for the
 discretised directions at any optical thickness, conservative media included, with no thin starting layer and no
 doubling to depth (which lost ~Δ² of the light per unit optical depth and needed ~25 steps for a dermis).
+Where the half-space's reflection R∞ of the medium is already known (a table), a finite slab follows from it and
+one matrix exponential, with no eigenproblem (:func:`slab_from_halfspace`).
 
 Units: 1/mm for the operators, mm for the thickness.
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from .expm import expm
 
 #: Relative distance below which the beam's decay rate σt counts as one of the modes' (the particular solution is
 #: then resonant): the beam's rate is moved by ten times this, an O(10⁻⁶) change in what the beam scatters.
@@ -57,6 +60,24 @@ def _mode_arithmetic(lam2: np.ndarray, lam: np.ndarray, x: np.ndarray):
     return np.where(second[:, None, :], -x.imag, x.real), rot
 
 
+def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """A v for stacks of matrices (K, N, N) and vectors (K, N)."""
+    return (A @ v[..., None])[..., 0]
+
+
+def _beam_particular(plus: np.ndarray, minus: np.ndarray, m_down, m_up, s: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(Z⁺, Z⁻) (K, N): the particular solution Z± e^{−s z} of the equations above for the beam's source, decaying
+    at the rate ``s`` (K, 1) (1/mm; off resonance: s² not an eigenvalue of (α + β)(α − β))."""
+    N = plus.shape[-1]
+    m_sum = np.broadcast_to(m_down + m_up, (plus.shape[0], N))
+    m_diff = np.broadcast_to(m_down - m_up, (plus.shape[0], N))
+    rhs = _mv(plus, m_sum) + s * m_diff
+    z_x = np.linalg.solve(plus @ minus - (s * s)[..., None] * np.eye(N)[None], rhs[..., None])[..., 0]
+    z_y = (_mv(minus, z_x) - m_sum) / s
+    return 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
+
+
 def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t,
                    thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(R, T, u, d) of a slab lit from the top (the same from the bottom by symmetry); ``inf`` for a half-space.
@@ -79,16 +100,10 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     st = np.broadcast_to(np.asarray(sigma_t, dtype=float), lam2.shape[:1])
     gap = np.min(np.abs(lam2 - (st * st)[:, None]), axis=-1)
     s = np.where(gap < RESONANCE * st * st, st * (1.0 + 10 * RESONANCE), st)[:, None]
-    N = alpha.shape[-1]
-    m_sum = np.broadcast_to(m_down + m_up, (lam2.shape[0], N))
-    m_diff = np.broadcast_to(m_down - m_up, (lam2.shape[0], N))
-    rhs = np.einsum("kij,kj->ki", plus, m_sum) + s * m_diff
-    z_x = np.linalg.solve(plus @ minus - (s * s)[..., None] * np.eye(N)[None], rhs[..., None])[..., 0]
-    z_y = (np.einsum("kij,kj->ki", minus, z_x) - m_sum) / s
-    z_down, z_up = 0.5 * (z_x + z_y), 0.5 * (z_x - z_y)
+    z_down, z_up = _beam_particular(plus, minus, m_down, m_up, s)
     if math.isinf(thickness_mm):  # only the modes decaying from the top: L⁻ = R L⁺ at the face
         R = _solve_right(P, Q)
-        u = z_up - np.einsum("kij,kj->ki", R, z_down)
+        u = z_up - _mv(R, z_down)
         return R.real, np.zeros_like(R.real), u.real, np.zeros_like(u.real)
     # Amplitudes c⁺ (modes decaying from the top) and c⁻ (their mirror images, decaying from the bottom) for
     # downward x_top at the top and upward x_bot at the bottom: [P, QD; QD, P] [c⁺; c⁻] = [x_top; x_bot]. With
@@ -103,9 +118,52 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     T = PD @ keep - Q @ B
     beam = np.exp(-s * thickness_mm)  # (K, 1)
     x_top, x_bot = -z_down, -z_up * beam
-    mv = lambda A, v: np.einsum("kij,kj->ki", A, v)  # noqa: E731
-    c_top = mv(keep, x_top) - mv(B, x_bot)
-    c_bot = mv(keep, x_bot) - mv(B, x_top)
-    u = z_up + mv(Q, c_top) + mv(PD, c_bot)
-    d = z_down * beam + mv(PD, c_top) + mv(Q, c_bot)
+    c_top = _mv(keep, x_top) - _mv(B, x_bot)
+    c_bot = _mv(keep, x_bot) - _mv(B, x_top)
+    u = z_up + _mv(Q, c_top) + _mv(PD, c_bot)
+    d = z_down * beam + _mv(PD, c_top) + _mv(Q, c_bot)
     return R.real, T.real, u.real, d.real
+
+
+#: Largest growth max|Z| σt / max|m| of the beam's particular solution that :func:`slab_from_halfspace` accepts;
+#: beyond it the beam is near a resonance (measured ≤ 90 over 2000 random media, σt 0.1–1000 /mm, ω 0.3 to
+#: 1 − 10⁻⁶) and the caller solves the element with :func:`slab_operators`, which moves the beam's rate off the
+#: mode.
+MAX_GROWTH = 1e6
+
+
+def slab_from_halfspace(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t,
+                        R_inf: np.ndarray, thickness_mm: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R, T, u, d, ok): :func:`slab_operators` of a finite slab from its medium's half-space reflection R∞ (K, N, N),
+    without an eigen-decomposition (``ok`` (K,): False where the beam is near a resonance and the result unusable).
+
+    In a half-space L⁻ = R∞ L⁺ at every depth, so the downward radiance obeys dL⁺/dz = −A L⁺ with A = α − β R∞
+    and is carried to depth z by G(z) = e^{−Az}; by the mirror symmetry an upward solution decays from the bottom
+    face with the same G. A slab's field is one of each, matched to the faces: with H = 1 − R∞G R∞G,
+
+        R = (R∞ − G R∞ G) H⁻¹,    T = (G − R∞ R∞ G) H⁻¹,
+
+    and the beam's particular solution is completed the same way. Exact for the discretised directions (a second
+    way to the same operators: the tests hold the two within 10⁻⁸ of each operator's largest entry, 10⁻⁶ for
+    τ = 10⁻⁴); one matrix exponential (:mod:`.expm`) and one inverse per element instead of the eigenproblem
+    (fitzpatrick_iii's epidermis, 630 elements of 24 directions: 112 → 72 ms on one core, 61 → 40 ms on two,
+    the table's lookup included)."""
+    N = alpha.shape[-1]
+    G = expm(-thickness_mm * (alpha - beta @ R_inf))
+    RG = R_inf @ G
+    H_inv = np.linalg.inv(np.eye(N)[None] - RG @ RG)
+    R = (R_inf - G @ RG) @ H_inv
+    T = (G - R_inf @ RG) @ H_inv
+    st = np.broadcast_to(np.asarray(sigma_t, dtype=float), alpha.shape[:1])[:, None]
+    z_down, z_up = _beam_particular(alpha + beta, alpha - beta, m_down, m_up, st)
+    m_scale = np.max(np.abs(np.broadcast_to(m_down, z_down.shape)), axis=-1) + np.max(
+        np.abs(np.broadcast_to(m_up, z_up.shape)), axis=-1)
+    growth = np.max(np.abs(z_down) + np.abs(z_up), axis=-1) * st[:, 0]
+    ok = np.isfinite(growth) & (growth <= MAX_GROWTH * np.maximum(m_scale, 1e-300))
+    beam = np.exp(-st * thickness_mm)
+    a = _mv(H_inv, _mv(RG, z_up * beam) - z_down)  # modes decaying from the top
+    b = -z_up * beam - _mv(RG, a)  # their mirror images, decaying from the bottom
+    u = z_up + _mv(R_inf, a) + _mv(G, b)
+    d = z_down * beam + _mv(G, a) + _mv(R_inf, b)
+    return R, T, u, d, ok

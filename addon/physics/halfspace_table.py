@@ -4,18 +4,20 @@ A half-space's reflection operator R and beam response u (:func:`.transport.laye
 depend on its extinction σt by itself: the generator scales as σt [M⁻¹ − ω S + κ J] with ω = σs/σt and κ = k/σt, so
 for a given quadrature and phase function R and u are functions of (ω, κ) alone. For the product's default skin
 (the directions, critical cosine and Henyey–Greenstein g of :data:`TABLE_KEYS`), the dermis of every profile is
-such a half-space at ~30 frequencies per wavelength: half the eigenproblems of a profile. This module tabulates
-R, u on a lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0)
-and y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 6900
-half-spaces, 1.3 s on 2 idle cores), kept on disk in the user cache (:func:`cache_dir`, 17 MB), and interpolated
-by cubic Lagrange polynomials in both variables (4 × 4 nodes).
+such a half-space at ~30 frequencies per wavelength, and the epidermis, a finite slab, is built from its own
+medium's half-space R (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile at the
+default setting. This module tabulates R, u on a lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where
+R ≈ 1 − c √(1 − ω), and towards ω → 0) and y = ln κ (the spectra's own variable), generated on first use from the
+same solver (:func:`_generate`: 14 700 half-spaces, 3–8 s on 2 cores), kept on disk in the user cache
+(:func:`cache_dir`, 35 MB), and interpolated by cubic Lagrange polynomials in both variables (4 × 4 nodes).
 
 Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10⁻⁶, κ from 10⁻⁵ to 10³: R within
-7.3e-5 and u within 1.5e-4 of their largest entry at 8 nodes per decade of (1 − ω)/ω and 16 per decade of κ, the
-worst at ω ≈ 0.3–0.4 (12 per decade of κ: 1.1e-4 / 1.4e-4; 8: 5.5e-4 / 7e-4); the profiles of fitzpatrick_i, iii
-and vi within 1.1e-5 of the direct ones, totals unchanged (they come from the azimuth-averaged solve). Elements
-outside the range (ω < 0.3, κ > 10³) are solved directly; below κ = 10⁻⁴ the operators are blended linearly with
-their κ = 0 values (a row of its own).
+2.3e-5 and u within 3.1e-5 of their largest entry at 12 nodes per decade of (1 − ω)/ω and 24 per decade of κ
+(8 × 16, the first lattice: 7.3e-5 / 1.5e-4, enough for the dermis, whose error the epidermis above it damps, but
+its epidermis profiles were 1e-3 off in the far tail; 12 × 24: ≤ 2.1e-4 in RGB wherever R(r) is above 10⁻⁴ of
+R(0.05 mm), 1.2e-5 at 0.05 mm; 16 × 32, 61 MB: 5e-5). Totals are unchanged (they come from the azimuth-averaged
+solve). Elements outside the range (ω < 0.3, κ > 10³) are solved directly; below κ = 10⁻⁴ the operators are
+blended linearly with their κ = 0 values (a row of its own).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ TABLE_KEYS = {(4, 6, (round(math.sqrt(1.0 - 1.0 / (1.4 * 1.4)), 12),), 0.8)}
 #: Off: every half-space is solved directly (the tests' second method, the bench's comparison).
 ENABLED = True
 #: Lattice: nodes per decade of (1 − ω)/ω and of κ, and the range covered (three extra nodes each side).
-OMEGA_PER_DECADE, KAPPA_PER_DECADE = 8, 16
+OMEGA_PER_DECADE, KAPPA_PER_DECADE = 12, 24
 OMEGA_RANGE = (0.3, 1.0 - 1e-6)
 KAPPA_RANGE = (1e-4, 1e3)
 #: Bumped whenever the solver or the lattice changes, so an old cache file is never read.
@@ -92,10 +94,22 @@ def _generate(solve) -> dict:
             "R0": R0.astype(np.float32), "u0": u0.astype(np.float32)}
 
 
+def _tag(value) -> str:
+    return hashlib.sha1(repr(value).encode()).hexdigest()[:12]
+
+
 def _file_for(key) -> Path:
-    tag = hashlib.sha1(repr((FORMAT, key, OMEGA_PER_DECADE, KAPPA_PER_DECADE, OMEGA_RANGE, KAPPA_RANGE))
-                       .encode()).hexdigest()[:16]
-    return cache_dir() / f"halfspace_{tag}.npz"
+    """halfspace_<key>_<lattice and format>.npz in the cache folder."""
+    lattice = (FORMAT, OMEGA_PER_DECADE, KAPPA_PER_DECADE, OMEGA_RANGE, KAPPA_RANGE)
+    return cache_dir() / f"halfspace_{_tag(key)}_{_tag(lattice)}.npz"
+
+
+def _stale_files(path: Path) -> list[Path]:
+    """The cache's other files of the same key (another lattice or format) and those of the first format
+    (``halfspace_<16 hex>.npz``): what a new table replaces."""
+    key_part = path.name.split("_")[1]
+    return [p for p in path.parent.glob("halfspace_*.npz") if p != path
+            and (p.name.startswith(f"halfspace_{key_part}_") or len(p.stem) == len("halfspace_") + 16)]
 
 
 def table(key, solve) -> dict | None:
@@ -143,6 +157,8 @@ def _save(path: Path, data) -> None:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **data)
         os.replace(tmp, path)
+        for old in _stale_files(path):
+            old.unlink(missing_ok=True)
     except OSError:
         pass
 
@@ -167,7 +183,9 @@ def covered(omega: np.ndarray, kappa: np.ndarray) -> np.ndarray:
 def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R (E, N, N), u (E, N)) of half-spaces of albedo ω and k/σt = κ (all :func:`covered`) from the table ``tab``
     (:func:`table`): cubic in both variables; below the first κ node, linear between κ = 0 and it (each entry is
-    even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸)."""
+    even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸). The 16 nodes of each element are gathered at once and
+    weighted by one batched product in the table's float32 (rounding ~5e-8, the table's own; ~3× faster than
+    sixteen float64 passes)."""
     x, y = _axes()
     fx = (np.log((1.0 - omega) / omega) - x[0]) / (x[1] - x[0])
     ix = np.floor(fx).astype(np.intp)
@@ -176,13 +194,12 @@ def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray,
     fy = (np.log(np.where(low, KAPPA_RANGE[0], kappa)) - y[0]) / (y[1] - y[0])
     iy = np.where(low, 4, np.floor(fy).astype(np.intp))  # the first κ node in range is y[3]
     wy = np.where(low[:, None], np.array([0.0, 1.0, 0.0, 0.0]), _weights(fy - iy))
-    R = np.zeros((omega.size, *tab["R"].shape[2:]))
-    u = np.zeros((omega.size, tab["u"].shape[2]))
-    for a in range(4):
-        for b in range(4):
-            w = wx[:, a] * wy[:, b]
-            R += w[:, None, None] * tab["R"][ix - 1 + a, iy - 1 + b]
-            u += w[:, None] * tab["u"][ix - 1 + a, iy - 1 + b]
+    E, N = omega.size, tab["u"].shape[2]
+    rows = ix[:, None, None] - 1 + np.arange(4)[None, :, None]
+    cols = iy[:, None, None] - 1 + np.arange(4)[None, None, :]
+    w = (wx[:, :, None] * wy[:, None, :]).reshape(E, 1, 16).astype(np.float32)
+    R = (w @ tab["R"][rows, cols].reshape(E, 16, N * N))[:, 0].reshape(E, N, N).astype(float)
+    u = (w @ tab["u"][rows, cols].reshape(E, 16, N))[:, 0].astype(float)
     if low.any():  # blend towards κ = 0: t = κ/κ₀
         t = kappa[low] / KAPPA_RANGE[0]
         R0 = sum(wx[low, a, None, None] * tab["R0"][ix[low] - 1 + a] for a in range(4))

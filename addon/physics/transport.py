@@ -16,7 +16,9 @@ discrete-ordinates equations (:mod:`.discrete_ordinates`, the DISORT reduction,
 with the transverse phase e^{−ikx} in the extinction): exact for the
 discretised directions at any optical thickness, a half-space in one step.
 Layers are then added (van de Hulst 1980), bottom-up onto a half-space (at the default setting under the
-default skin's face, the half-space's operators come from a table in (albedo, k/σt): :mod:`.halfspace_table`).
+default skin's face, the half-space's operators come from a table in (albedo, k/σt), :mod:`.halfspace_table`, and
+a finite layer's from its medium's tabulated half-space carried down by a matrix exponential,
+:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem).
 Both faces reflect with the Fresnel factor of each direction (total
 internal reflection included); the beam bounces between them. A rough top face
 (``Stack.roughness``, GGX) reflects each direction with its rough internal
@@ -58,7 +60,7 @@ from ..errors import InputError
 from . import halfspace_table
 from .beam_diffusion import single_scattering_fast, single_scattering_total
 from .blas import one_blas_thread
-from .discrete_ordinates import slab_operators
+from .discrete_ordinates import slab_from_halfspace, slab_operators
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
@@ -374,7 +376,9 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     """Operators of one layer for a batch of elements (k, σt, σs, g each (E,): the δ-M-scaled medium of a channel
     at a frequency), each frequency's operators remembered per medium, so a stack that changes one layer (a lookup
     sample, a slider) re-solves only that layer at the frequencies both share. The missing elements of every
-    medium are solved in one batch; a half-space with a :mod:`.halfspace_table` is read from it instead."""
+    medium are solved in one batch; with a :mod:`.halfspace_table` for the medium's phase function and directions
+    a half-space is read from it, and a finite slab built from its tabulated half-space (:func:`_slab_from_table`).
+    """
     k, st, ss, gg = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s, g))
     semi = math.isinf(thickness_mm)
     media = list(zip(st.tolist(), ss.tolist(), gg.tolist()))
@@ -398,9 +402,11 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
             sel = np.array(members)
             key = (q.n_mu, q.n_phi, mu_c, g_value)
             ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
-            tab = halfspace_table.table(key, halfspace_solver(key)) if semi else None  # the default dermis
-            if tab is not None:
+            tab = halfspace_table.table(key, halfspace_solver(key))  # the default skin's g and face
+            if tab is not None and semi:
                 new = _halfspace_from_table(tab, k[sel], st[sel], ss[sel], ops, streaming, q)
+            elif tab is not None:
+                new = _slab_from_table(tab, k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
             else:
                 new = _slab_elements(k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
             with _LAYER_LOCK:
@@ -428,6 +434,37 @@ def _halfspace_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s
         direct = _slab_elements(k[~hit], sigma_t[~hit], sigma_s[~hit], ops, streaming, q, math.inf)
         R[~hit], u[~hit] = direct.R, direct.u
     return Slab(R, None, u, None, None)
+
+
+def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, streaming,
+                     q: Quadrature, thickness_mm: float) -> Slab:
+    """Finite-slab operators of a batch of elements from their media's half-space reflection in a
+    :mod:`.halfspace_table` table (:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem); the elements
+    outside the table's range, and any near a beam resonance, solved directly."""
+    omega = np.divide(sigma_s, sigma_t, out=np.zeros(k.size), where=sigma_t > 0)
+    kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
+    hit = np.flatnonzero(halfspace_table.covered(omega, kappa))
+    N = q.mu.size
+    out = Slab(np.zeros((k.size, N, N)), np.zeros((k.size, N, N)), np.zeros((k.size, N)), np.zeros((k.size, N)),
+               np.exp(-sigma_t * thickness_mm))
+    done = np.zeros(k.size, dtype=bool)
+    if hit.size:
+        S, B, b_down, b_up = ops
+        inv_mu, transverse = streaming
+        st, ss, col = sigma_t[hit], sigma_s[hit], (lambda x: x[:, None, None])  # noqa: E731
+        alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(k[hit]) * transverse[None]
+        R_inf = halfspace_table.lookup(tab, omega[hit], kappa[hit])[0]
+        *ops_hit, ok = slab_from_halfspace(alpha, col(ss) * B[None], ss[:, None] * b_down[None],
+                                           ss[:, None] * b_up[None], st, R_inf, thickness_mm)
+        for name, value in zip(("R", "T", "u", "d"), ops_hit):
+            getattr(out, name)[hit[ok]] = value[ok]
+        done[hit[ok]] = True
+    if not done.all():
+        rest = ~done
+        direct = _slab_elements(k[rest], sigma_t[rest], sigma_s[rest], ops, streaming, q, thickness_mm)
+        for name in ("R", "T", "u", "d"):
+            getattr(out, name)[rest] = getattr(direct, name)
+    return out
 
 
 def halfspace_solver(key):
