@@ -445,7 +445,7 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
     kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
     hit = np.flatnonzero(halfspace_table.covered(omega, kappa))
     N = q.mu.size
-    out = Slab(np.zeros((k.size, N, N)), np.zeros((k.size, N, N)), np.zeros((k.size, N)), np.zeros((k.size, N)),
+    out = Slab(np.empty((k.size, N, N)), np.empty((k.size, N, N)), np.empty((k.size, N)), np.empty((k.size, N)),
                np.exp(-sigma_t * thickness_mm))
     done = np.zeros(k.size, dtype=bool)
     if hit.size:
@@ -456,6 +456,8 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
         R_inf = halfspace_table.lookup(tab, omega[hit], kappa[hit])[0]
         *ops_hit, ok = slab_from_halfspace(alpha, col(ss) * B[None], ss[:, None] * b_down[None],
                                            ss[:, None] * b_up[None], st, R_inf, thickness_mm)
+        if hit.size == k.size and ok.all():  # the usual case: every element from the table
+            return Slab(*ops_hit, out.e)
         for name, value in zip(("R", "T", "u", "d"), ops_hit):
             getattr(out, name)[hit[ok]] = value[ok]
         done[hit[ok]] = True
