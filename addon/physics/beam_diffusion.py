@@ -57,6 +57,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
+from .lagrange import uniform_cubic
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -411,54 +412,51 @@ SS_NEAR_FIELD, SS_NEAR_PER_DECADE = 1e-3, 8
 @lru_cache(maxsize=256)
 def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                              sigma_t: float | None, roughness: float):
-    """(ln r nodes, pieces) for :func:`single_scattering_fast`: ln(r R_ss) as cubic splines in ln r, one piece on
-    each side of r_cut = d/√(η² − 1) (a smooth face: beyond it the film's once-scattered light is totally
-    internally reflected, a kink); None where R_ss is 0 at a node (it cannot be interpolated in the log): beyond
-    r_cut under a smooth face, or anywhere for a non-scattering layer."""
-    from scipy.interpolate import CubicSpline
-
+    """Runs (x0, h, ln(r R_ss) at x0 + i h) uniform in x = ln r, for :func:`single_scattering_fast`: from 10⁻⁶ mean
+    free paths at :data:`SS_NEAR_PER_DECADE` per decade, from :data:`SS_NEAR_FIELD` at :data:`SS_PER_DECADE`, one
+    run ending and the next starting at r_cut = d/√(η² − 1) (a smooth face: beyond it the film's once-scattered
+    light is totally internally reflected, a kink), up to :data:`SS_TABLE_RANGE`'s end; None where R_ss is 0 at a
+    node (it cannot be interpolated in the log): beyond r_cut under a smooth face, or anywhere for a non-scattering
+    layer."""
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
-    lo, mid, hi = (math.log10(x / st) for x in (SS_TABLE_RANGE[0], SS_NEAR_FIELD, SS_TABLE_RANGE[1]))
-    r = np.concatenate([np.logspace(lo, mid, int(math.ceil((mid - lo) * SS_NEAR_PER_DECADE)) + 1)[:-1],
-                        np.logspace(mid, hi, int(math.ceil((hi - mid) * SS_PER_DECADE)) + 1)])
+    lo, mid, hi = (math.log(x / st) for x in (SS_TABLE_RANGE[0], SS_NEAR_FIELD, SS_TABLE_RANGE[1]))
     cut = thickness_mm / math.sqrt(eta * eta - 1.0) if eta > 1.0 and math.isfinite(thickness_mm) else math.inf
-    if roughness <= 0.0 and cut < r[-1]:
+    if roughness <= 0.0 and cut < math.exp(hi):
         return None
-    if r[0] < cut < r[-1]:
-        r = np.unique(np.append(r, cut))
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
+    ends = sorted({lo, mid, hi} | ({math.log(cut)} if lo < math.log(cut) < hi else set()))
+    runs = []
+    for a, b in zip(ends[:-1], ends[1:]):
+        per_decade = SS_NEAR_PER_DECADE if b <= mid else SS_PER_DECADE
+        n = max(3, int(math.ceil((b - a) / math.log(10.0) * per_decade)))  # intervals (a cubic needs 4 nodes)
+        runs.append((a, (b - a) / n, n + 1))
+    x = np.concatenate([a + h * np.arange(m) for a, h, m in runs])
+    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, np.exp(x), sigma_t=sigma_t, roughness=roughness)
     if np.any(f <= 0.0):
         return None
-    ln_r, ln_rf = np.log(r), np.log(r * f)
-    if not math.isfinite(cut) or not r[0] < cut < r[-1]:
-        return ln_r, [(ln_r[-1], CubicSpline(ln_r, ln_rf))]
-    j = int(np.searchsorted(r, cut))
-    return ln_r, [(ln_r[j], CubicSpline(ln_r[:j + 1], ln_rf[:j + 1])), (ln_r[-1], CubicSpline(ln_r[j:], ln_rf[j:]))]
+    ln_rf = np.log(np.exp(x) * f)
+    starts = np.cumsum([0] + [m for _, _, m in runs])
+    return [(a, h, ln_rf[i:i + m]) for (a, h, m), i in zip(runs, starts)]
 
 
 def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                            r_mm: np.ndarray, sigma_t: float | None = None, roughness: float = 0.0) -> np.ndarray:
     """:func:`single_scattering` at any number of radii for the cost of :data:`SS_PER_DECADE` exact evaluations per
     decade (cached per layer): ln(r R_ss) is smooth in ln r (R_ss ∝ 1/r near the entry point, an exponential
-    decay far out), so it is interpolated between exact nodes from 10⁻⁶ to 60 mean free paths; inside, the 1/r
-    law; beyond, 0 (the exact function stops at 60, below e^{−59} of the light). Exact evaluation where R_ss
-    vanishes at a node."""
+    decay far out), so it is interpolated (local cubics, :mod:`.lagrange`) between exact nodes from 10⁻⁶ to 60
+    mean free paths; inside, the 1/r law; beyond, 0 (the exact function stops at 60, below e^{−59} of the light).
+    Exact evaluation where R_ss vanishes at a node."""
     r = np.asarray(r_mm, dtype=float)
-    table = _single_scattering_table(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
-    if table is None:
+    runs = _single_scattering_table(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
+    if runs is None:
         return single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
-    ln_r, pieces = table
+    x_last, h_last, v_last = runs[-1]
     out = np.zeros(r.shape)
-    live = (r > 0) & (r <= math.exp(ln_r[-1]))
+    live = (r > 0) & (r <= math.exp(x_last + h_last * (v_last.size - 1)))
     x = np.log(r[live])
-    ln_rf = np.empty(x.shape)
-    start = -math.inf
-    for end, spline in pieces:
-        sel = (x > start) & (x <= end)
-        ln_rf[sel] = spline(x[sel])
-        start = end
-    inner = x <= ln_r[0]  # R_ss ∝ 1/r there: r R_ss constant
-    ln_rf[inner] = pieces[0][1](ln_r[0])
+    ln_rf = np.full(x.shape, runs[0][2][0])  # R_ss ∝ 1/r inside the first node: r R_ss constant
+    for a, h, values in runs:
+        sel = (x >= a) & (x <= a + h * (values.size - 1))
+        ln_rf[sel] = uniform_cubic(a, h, values, x[sel])
     out[live] = np.exp(ln_rf - x)
     return out
 

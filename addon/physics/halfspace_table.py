@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .lagrange import cubic_weights
+
 #: (N_μ, N_φ, critical cosines of the faces, g) for which a half-space table is kept: the default setting
 #: (transport.SETTINGS' first row) under the default skin's face (η 1.4 against air) with its g = 0.8.
 TABLE_KEYS = {(4, 6, (round(math.sqrt(1.0 - 1.0 / (1.4 * 1.4)), 12),), 0.8)}
@@ -169,12 +171,6 @@ def clear_memory() -> None:
         _TABLES.clear()
 
 
-def _weights(t: np.ndarray) -> np.ndarray:
-    """Cubic Lagrange weights (E, 4) on nodes −1, 0, 1, 2 for the fractional position t ∈ [0, 1)."""
-    return np.stack([-t * (t - 1) * (t - 2) / 6, (t + 1) * (t - 1) * (t - 2) / 2,
-                     -(t + 1) * t * (t - 2) / 2, (t + 1) * t * (t - 1) / 6], axis=-1)
-
-
 def covered(omega: np.ndarray, kappa: np.ndarray) -> np.ndarray:
     """Which elements the table answers (ω and κ in range, κ = 0 included)."""
     return (omega >= OMEGA_RANGE[0]) & (omega <= OMEGA_RANGE[1]) & (kappa >= 0.0) & (kappa <= KAPPA_RANGE[1])
@@ -189,11 +185,11 @@ def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray,
     x, y = _axes()
     fx = (np.log((1.0 - omega) / omega) - x[0]) / (x[1] - x[0])
     ix = np.floor(fx).astype(np.intp)
-    wx = _weights(fx - ix)
+    wx = cubic_weights(fx - ix)
     low = kappa < KAPPA_RANGE[0]
     fy = (np.log(np.where(low, KAPPA_RANGE[0], kappa)) - y[0]) / (y[1] - y[0])
     iy = np.where(low, 4, np.floor(fy).astype(np.intp))  # the first κ node in range is y[3]
-    wy = np.where(low[:, None], np.array([0.0, 1.0, 0.0, 0.0]), _weights(fy - iy))
+    wy = np.where(low[:, None], np.array([0.0, 1.0, 0.0, 0.0]), cubic_weights(fy - iy))
     E, N = omega.size, tab["u"].shape[2]
     rows = ix[:, None, None] - 1 + np.arange(4)[None, :, None]
     cols = iy[:, None, None] - 1 + np.arange(4)[None, None, :]

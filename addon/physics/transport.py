@@ -976,6 +976,8 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
             continue
         low = k < kc[1]
         for out, f in ((R, ms), (T, tt)):
+            if not f.any():  # a half-space transmits nothing: T stays 0, no spline
+                continue
             spline = spectrum_interpolant(np.log(kc[1:]), f[1:])
             out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
