@@ -453,10 +453,8 @@ def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float,
     out = np.zeros(r.shape)
     live = (r > 0) & (r <= math.exp(x_last + h_last * (v_last.size - 1)))
     x = np.log(r[live])
-    ln_rf = np.full(x.shape, runs[0][2][0])  # R_ss ∝ 1/r inside the first node: r R_ss constant
-    for a, h, values in runs:
-        sel = (x >= a) & (x <= a + h * (values.size - 1))
-        ln_rf[sel] = uniform_cubic(a, h, values, x[sel])
+    # R_ss ∝ 1/r inside the first node: r R_ss constant there
+    ln_rf = np.where(x < runs[0][0], runs[0][2][0], uniform_cubic(runs, np.maximum(x, runs[0][0])))
     out[live] = np.exp(ln_rf - x)
     return out
 
