@@ -57,7 +57,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
-from .lagrange import uniform_cubic
+from .lagrange import UniformRuns
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -412,12 +412,12 @@ SS_NEAR_FIELD, SS_NEAR_PER_DECADE = 1e-3, 8
 @lru_cache(maxsize=256)
 def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                              sigma_t: float | None, roughness: float):
-    """Runs (x0, h, ln(r R_ss) at x0 + i h) uniform in x = ln r, for :func:`single_scattering_fast`: from 10⁻⁶ mean
-    free paths at :data:`SS_NEAR_PER_DECADE` per decade, from :data:`SS_NEAR_FIELD` at :data:`SS_PER_DECADE`, one
-    run ending and the next starting at r_cut = d/√(η² − 1) (a smooth face: beyond it the film's once-scattered
-    light is totally internally reflected, a kink), up to :data:`SS_TABLE_RANGE`'s end; None where R_ss is 0 at a
-    node (it cannot be interpolated in the log): beyond r_cut under a smooth face, or anywhere for a non-scattering
-    layer."""
+    """ln(r R_ss) on runs of nodes uniform in x = ln r (:class:`.lagrange.UniformRuns`), for
+    :func:`single_scattering_fast`: from 10⁻⁶ mean free paths at :data:`SS_NEAR_PER_DECADE` per decade, from
+    :data:`SS_NEAR_FIELD` at :data:`SS_PER_DECADE`, one run ending and the next starting at r_cut = d/√(η² − 1)
+    (a smooth face: beyond it the film's once-scattered light is totally internally reflected, a kink), up to
+    :data:`SS_TABLE_RANGE`'s end; None where R_ss is 0 at a node (it cannot be interpolated in the log): beyond
+    r_cut under a smooth face, or anywhere for a non-scattering layer."""
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     lo, mid, hi = (math.log(x / st) for x in (SS_TABLE_RANGE[0], SS_NEAR_FIELD, SS_TABLE_RANGE[1]))
     cut = thickness_mm / math.sqrt(eta * eta - 1.0) if eta > 1.0 and math.isfinite(thickness_mm) else math.inf
@@ -435,7 +435,7 @@ def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: floa
         return None
     ln_rf = np.log(np.exp(x) * f)
     starts = np.cumsum([0] + [m for _, _, m in runs])
-    return [(a, h, ln_rf[i:i + m]) for (a, h, m), i in zip(runs, starts)]
+    return UniformRuns([(a, h, ln_rf[i:i + m]) for (a, h, m), i in zip(runs, starts)])
 
 
 def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
@@ -449,12 +449,11 @@ def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float,
     runs = _single_scattering_table(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
     if runs is None:
         return single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
-    x_last, h_last, v_last = runs[-1]
     out = np.zeros(r.shape)
-    live = (r > 0) & (r <= math.exp(x_last + h_last * (v_last.size - 1)))
+    live = (r > 0) & (r <= math.exp(runs.end))
     x = np.log(r[live])
     # R_ss ∝ 1/r inside the first node: r R_ss constant there
-    ln_rf = np.where(x < runs[0][0], runs[0][2][0], uniform_cubic(runs, np.maximum(x, runs[0][0])))
+    ln_rf = np.where(x < runs.start, runs.values[0], runs(np.maximum(x, runs.start)))
     out[live] = np.exp(ln_rf - x)
     return out
 
