@@ -138,3 +138,25 @@ def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):
         assert np.array_equal(ht.table(KEY, SOLVE)["u"], first["u"])
     finally:
         ht.clear_memory()
+
+
+def test_a_new_table_replaces_its_own_stale_files_only(tmp_path, monkeypatch):
+    """Saving a table removes the cache's files of the same key from another lattice and those of the first
+    format (halfspace_<16 hex>.npz), and keeps another key's file and unrelated files."""
+    monkeypatch.setattr(ht, "OMEGA_PER_DECADE", 2)
+    monkeypatch.setattr(ht, "KAPPA_PER_DECADE", 2)
+    monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(tmp_path))
+    ht.clear_memory()
+    path = ht._file_for(KEY)
+    key_part = path.name.split("_")[1]
+    stale = [tmp_path / f"halfspace_{key_part}_000000000000.npz", tmp_path / "halfspace_0123456789abcdef.npz"]
+    kept = [tmp_path / "halfspace_ffffffffffff_000000000000.npz", tmp_path / "notes.txt"]
+    for f in stale + kept:
+        f.write_bytes(b"x")
+    try:
+        ht.table(KEY, SOLVE)
+        assert path.exists()
+        assert not any(f.exists() for f in stale)
+        assert all(f.exists() for f in kept)
+    finally:
+        ht.clear_memory()
