@@ -64,6 +64,7 @@ def working_space_name(name: str) -> str:
     return canon
 
 
+@lru_cache(maxsize=64)  # colour-science's membership tests slugify every key: ~3 ms per call, once per profile
 def illuminant_name(name: str) -> str:
     colour = colour_module()
     if name not in colour.SDS_ILLUMINANTS or name not in colour.CCS_ILLUMINANTS[OBSERVER]:
