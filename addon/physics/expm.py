@@ -37,23 +37,13 @@ def expm(A: np.ndarray) -> np.ndarray:
     A2 = A @ A
     A4 = A2 @ A2
     A6 = A4 @ A2
-    inner_u = b[13] * A6
-    inner_u += b[11] * A4
-    inner_u += b[9] * A2
-    outer_u = A6 @ inner_u
-    outer_u += b[7] * A6
-    outer_u += b[5] * A4
-    outer_u += b[3] * A2
-    outer_u += b[1] * eye
-    U = A @ outer_u
-    inner_v = b[12] * A6
-    inner_v += b[10] * A4
-    inner_v += b[8] * A2
-    V = A6 @ inner_v
-    V += b[6] * A6
-    V += b[4] * A4
-    V += b[2] * A2
-    V += b[0] * eye
+
+    def even(c13: float, c11: float, c9: float, c7: float, c5: float, c3: float, c1: float) -> np.ndarray:
+        """A6 (c13 A6 + c11 A4 + c9 A2) + c7 A6 + c5 A4 + c3 A2 + c1 I (the Padé's two polynomials)."""
+        return A6 @ (c13 * A6 + c11 * A4 + c9 * A2) + c7 * A6 + c5 * A4 + c3 * A2 + c1 * eye
+
+    U = A @ even(b[13], b[11], b[9], b[7], b[5], b[3], b[1])
+    V = even(b[12], b[10], b[8], b[6], b[4], b[2], b[0])
     X = np.linalg.solve(V - U, V + U)
     for j in range(int(s[0]) if s.size else 0):
         n = int(np.count_nonzero(s > j))
