@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .expm import expm
 
 #: Relative distance below which the beam's decay rate σt counts as one of the modes' (the particular solution is

@@ -5,10 +5,10 @@ depend on its extinction σt by itself: the generator scales as σt [M⁻¹ − 
 for a given quadrature and phase function R and u are functions of (ω, κ) alone. For the product's default skin
 (the directions, critical cosine and Henyey–Greenstein g of :data:`TABLE_KEYS`), the dermis of every profile is
 such a half-space at ~30 frequencies per wavelength, and the epidermis, a finite slab, is built from its own
-medium's half-space R (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile at the
-default setting. This module tabulates R, u on a lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where
-R ≈ 1 − c √(1 − ω), and towards ω → 0) and y = ln κ (the spectra's own variable), generated on first use from the
-same solver (:func:`_generate`: 14 700 half-spaces, 3–8 s on 2 cores), kept on disk in the user cache
+medium's half-space R (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile's 4 × 6
+solve (the totals' azimuth-averaged solve keeps its own, two per wavelength). This module tabulates R, u on a
+lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0) and
+y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700 half-spaces, 3–8 s on 2 cores), kept on disk in the user cache
 (:func:`cache_dir`, 35 MB), and interpolated by cubic Lagrange polynomials in both variables (4 × 4 nodes).
 
 Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10⁻⁶, κ from 10⁻⁵ to 10³: R within
