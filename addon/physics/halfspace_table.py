@@ -8,8 +8,9 @@ such a half-space at ~30 frequencies per wavelength, and the epidermis, a finite
 medium's half-space R (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile's 4 × 6
 solve (the totals' azimuth-averaged solve keeps its own, two per wavelength). This module tabulates R, u on a
 lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0) and
-y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700 half-spaces, 3–8 s on 2 cores), kept on disk in the user cache
-(:func:`cache_dir`, 35 MB), and interpolated by cubic Lagrange polynomials in both variables (4 × 4 nodes).
+y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700
+half-spaces, 3–8 s on 2 cores), kept on disk in the user cache (:func:`cache_dir`, 35 MB), and interpolated by
+cubic Lagrange polynomials in both variables (4 × 4 nodes).
 
 Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10⁻⁶, κ from 10⁻⁵ to 10³: R within
 2.3e-5 and u within 3.1e-5 of their largest entry at 12 nodes per decade of (1 − ω)/ω and 24 per decade of κ
