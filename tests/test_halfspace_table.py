@@ -7,11 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 
 from multilayer_skin.addon.physics import halfspace_table as ht
 from multilayer_skin.addon.physics import transport as tr
 from multilayer_skin.addon.physics.layers import Layer, Stack
 from multilayer_skin.addon.physics.models import get_model
+from multilayer_skin.addon.physics.profile import compute_profile
 from multilayer_skin.addon.skin.parameters import skin_stack
 from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS, load_library
 from multilayer_skin.addon.skin.spectral_profile import skin_profile
@@ -61,6 +63,37 @@ def test_profiles_with_the_table_equal_direct_ones(preset, monkeypatch):
     assert np.allclose(b.R_total, a.R_total, rtol=1e-12)
     keep = a.R > 1e-6 * a.R.max(axis=1, keepdims=True)
     assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-4
+
+
+def _g08(sigma_a, sigma_s, d):
+    return Layer.create(list(sigma_a), sigma_s=list(sigma_s), g=[0.8] * len(sigma_a), thickness_mm=d, eta=1.4)
+
+
+@pytest.mark.parametrize("stack", [
+    Stack((_g08([0.5, 2.0], [30, 25], 0.1), _g08([0.02, 0.1], [20, 15], 1.5), _g08([0.01, 0.02], [10, 8], math.inf)),
+          1.0),  # three layers: a finite dermis from the table too
+    Stack((_g08([0.5, 2.0], [30, 25], 1e-4), _g08([0.02, 0.1], [20, 15], math.inf)), 1.0),  # a 0.1 µm film on top
+    Stack((_g08([0.5, 2.0], [30, 25], 20.0), _g08([0.02, 0.1], [20, 15], math.inf)), 1.0),  # 600 mean free paths
+    Stack((_g08([1e-5, 1e-4], [30, 25], 0.3), _g08([0.02, 0.1], [20, 15], math.inf)), 1.0),  # near-conservative top
+    Stack((_g08([0.1, 1.0], [9, 20], 2.0),), 1.0, 1.0),  # a slab in air, light leaving below
+], ids=["three-layers", "thin-film", "thick-top", "near-conservative", "slab-in-air"])
+def test_other_stacks_with_the_table_equal_direct_ones(stack, monkeypatch):
+    """Beyond skin: stacks whose finite layers and half-spaces all come from the table (g 0.8, η 1.4 in air)
+    against every layer solved directly, on one radial grid: R(r) within 5e-4 wherever it is above 10⁻⁴ of
+    R(0.05 mm) (measured ≤ 3.0e-4, 6e-5 above 1 %), ∫|ΔR| 2πr dr within 1e-4 of the total (measured ≤ 2.3e-5),
+    totals and transmission identical."""
+    r = np.concatenate([[0.0], np.geomspace(0.002, 30.0, 300)])
+    out = {}
+    for enabled in (False, True):
+        monkeypatch.setattr(ht, "ENABLED", enabled)
+        get_model("transport").clear_caches()
+        out[enabled] = compute_profile(stack, r, model="transport")
+    get_model("transport").clear_caches()
+    a, b = out[False], out[True]
+    assert np.array_equal(a.R_total, b.R_total) and np.array_equal(a.T_total, b.T_total)
+    keep = (a.R > 1e-4 * a.R[:, [np.searchsorted(r, 0.05)]]) & (r[None, :] >= 0.01)
+    assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 5e-4
+    assert np.all(trapezoid(np.abs(b.R - a.R) * 2 * np.pi * r, r, axis=1) <= 1e-4 * a.R_total)
 
 
 def test_outside_the_range_is_solved_directly(monkeypatch):
