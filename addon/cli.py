@@ -843,8 +843,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``multilayer-skin`` console script; returns the exit status."""
+    from .physics import halfspace_table
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    halfspace_table.ON_GENERATE.append(_table_notice)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -853,6 +856,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"multilayer-skin {args.command}: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
         return 2
+    finally:
+        halfspace_table.ON_GENERATE.remove(_table_notice)
+
+
+def _table_notice(path) -> None:
+    print(f"notice: generating the transport model's half-space table, once per machine (a few seconds; "
+          f"{path})", file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

@@ -193,3 +193,27 @@ def test_a_new_table_replaces_its_own_stale_files_only(tmp_path, monkeypatch):
         assert all(f.exists() for f in kept)
     finally:
         ht.clear_memory()
+
+
+def test_the_cli_says_when_it_generates_the_table(tmp_path, monkeypatch, capsys):
+    """A machine's first transport profile takes seconds longer while the table is generated: the CLI says so on
+    stderr (a notice naming the cache file), once; the second run reads the file and says nothing. (A small
+    lattice, so the test is fast.)"""
+    from multilayer_skin.addon.cli import main
+
+    monkeypatch.setattr(ht, "OMEGA_PER_DECADE", 2)
+    monkeypatch.setattr(ht, "KAPPA_PER_DECADE", 2)
+    monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(tmp_path))
+    ht.clear_memory()
+    try:
+        assert main(["profile", "--preset", "fitzpatrick_iii", "--json"]) == 0
+        first = capsys.readouterr().err
+        assert "notice: generating the transport model's half-space table" in first and str(tmp_path) in first
+        ht.clear_memory()
+        get_model("transport").clear_caches()
+        assert main(["profile", "--preset", "fitzpatrick_iii", "--json"]) == 0
+        assert "half-space table" not in capsys.readouterr().err
+        assert not ht.ON_GENERATE  # the CLI removes its hook
+    finally:
+        ht.clear_memory()
+        get_model("transport").clear_caches()

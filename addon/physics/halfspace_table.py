@@ -50,6 +50,9 @@ FORMAT = 1
 _TABLES: dict = {}
 _LOCK = threading.Lock()
 _DIR: list = [None]
+#: Called with the cache file's path just before a table is generated (a few seconds, once per machine): the CLI
+#: prints a notice, so a first profile that takes seconds longer says why.
+ON_GENERATE: list = []
 
 
 def set_cache_dir(path) -> None:
@@ -131,6 +134,8 @@ def table(key, solve) -> dict | None:
         except (OSError, KeyError, ValueError, EOFError):
             pass
         if data is None or not _agrees(data, solve):
+            for hook in ON_GENERATE:
+                hook(path)
             data = _generate(solve)
             _save(path, data)
         _TABLES[key] = data
