@@ -331,13 +331,18 @@ def _slab_elements(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops,
             for name in ("R", "T", "u", "d", "e"):
                 getattr(out, name)[scatters] = getattr(sub, name)
         return out
+    R, T, u, d = slab_operators(*_generator(k, st, ss, ops, streaming), st, thickness_mm)
+    return Slab(R, T, u, d, np.exp(-st * thickness_mm) if math.isfinite(thickness_mm) else np.zeros_like(st))
+
+
+def _generator(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, streaming
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(α, β, m⁺, m⁻) of :mod:`.discrete_ordinates` for a batch of elements (k, σt, σs each (E,), 1/mm)."""
     S, B, b_down, b_up = ops
     inv_mu, transverse = streaming
     col = lambda x: x[:, None, None]  # noqa: E731
-    alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(k) * transverse[None]
-    R, T, u, d = slab_operators(alpha, col(ss) * B[None], ss[:, None] * b_down[None], ss[:, None] * b_up[None], st,
-                                thickness_mm)
-    return Slab(R, T, u, d, np.exp(-st * thickness_mm) if math.isfinite(thickness_mm) else np.zeros_like(st))
+    alpha = col(sigma_t) * inv_mu[None] - col(sigma_s) * S[None] + col(k) * transverse[None]
+    return alpha, col(sigma_s) * B[None], sigma_s[:, None] * b_down[None], sigma_s[:, None] * b_up[None]
 
 
 def _clear_slab(k: np.ndarray, sigma_t: np.ndarray, q: Quadrature, thickness_mm: float) -> Slab:
@@ -420,19 +425,27 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]), np.exp(-st * thickness_mm))
 
 
+def _table_variables(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ω, κ = k/σt, which elements the table covers) of a batch of elements."""
+    omega = np.divide(sigma_s, sigma_t, out=np.zeros(k.size), where=sigma_t > 0)
+    kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
+    return omega, kappa, halfspace_table.covered(omega, kappa)
+
+
 def _halfspace_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, streaming,
                           q: Quadrature) -> Slab:
     """Half-space operators (R, u; T, d, e unused) of a batch of elements from a :mod:`.halfspace_table` table, the
     elements outside its range solved directly."""
-    omega = np.divide(sigma_s, sigma_t, out=np.zeros(k.size), where=sigma_t > 0)
-    kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
-    hit = halfspace_table.covered(omega, kappa)
+    omega, kappa, hit = _table_variables(k, sigma_t, sigma_s)
+    if hit.all():  # the usual case: no copy into a result filled piecewise
+        R, u = halfspace_table.lookup(tab, omega, kappa)
+        return Slab(R, None, u, None, None)
     R, u = np.zeros((k.size, q.mu.size, q.mu.size)), np.zeros((k.size, q.mu.size))
     if hit.any():
         R[hit], u[hit] = halfspace_table.lookup(tab, omega[hit], kappa[hit])
-    if not hit.all():
-        direct = _slab_elements(k[~hit], sigma_t[~hit], sigma_s[~hit], ops, streaming, q, math.inf)
-        R[~hit], u[~hit] = direct.R, direct.u
+    direct = _slab_elements(k[~hit], sigma_t[~hit], sigma_s[~hit], ops, streaming, q, math.inf)
+    R[~hit], u[~hit] = direct.R, direct.u
     return Slab(R, None, u, None, None)
 
 
@@ -441,21 +454,17 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
     """Finite-slab operators of a batch of elements from their media's half-space reflection in a
     :mod:`.halfspace_table` table (:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem); the elements
     outside the table's range, and any near a beam resonance, solved directly."""
-    omega = np.divide(sigma_s, sigma_t, out=np.zeros(k.size), where=sigma_t > 0)
-    kappa = np.divide(k, sigma_t, out=np.full(k.size, np.inf), where=sigma_t > 0)
-    hit = np.flatnonzero(halfspace_table.covered(omega, kappa))
+    omega, kappa, covered = _table_variables(k, sigma_t, sigma_s)
+    hit = np.flatnonzero(covered)
     N = q.mu.size
     out = Slab(np.empty((k.size, N, N)), np.empty((k.size, N, N)), np.empty((k.size, N)), np.empty((k.size, N)),
                np.exp(-sigma_t * thickness_mm))
     done = np.zeros(k.size, dtype=bool)
     if hit.size:
-        S, B, b_down, b_up = ops
-        inv_mu, transverse = streaming
-        st, ss, col = sigma_t[hit], sigma_s[hit], (lambda x: x[:, None, None])  # noqa: E731
-        alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(k[hit]) * transverse[None]
+        st = sigma_t[hit]
         R_inf = halfspace_table.lookup(tab, omega[hit], kappa[hit])[0]
-        *ops_hit, ok = slab_from_halfspace(alpha, col(ss) * B[None], ss[:, None] * b_down[None],
-                                           ss[:, None] * b_up[None], st, R_inf, thickness_mm)
+        *ops_hit, ok = slab_from_halfspace(*_generator(k[hit], st, sigma_s[hit], ops, streaming), st, R_inf,
+                                           thickness_mm)
         if hit.size == k.size and ok.all():  # the usual case: every element from the table
             return Slab(*ops_hit, out.e)
         for name, value in zip(("R", "T", "u", "d"), ops_hit):
