@@ -18,7 +18,8 @@ import pytest
 
 from multilayer_skin.addon.errors import InputError
 from multilayer_skin.addon.skin.presets import load_library
-from multilayer_skin.addon.studies.shot_budget import frequency_response, pattern_delta_e, plan_skin
+from multilayer_skin.addon.physics.models import BEST_MODEL
+from multilayer_skin.addon.studies.shot_budget import MIN_SAVING, frequency_response, pattern_delta_e, plan_skin
 
 SKIN = load_library("/nonexistent").get("fitzpatrick_iii").skin
 
@@ -122,7 +123,14 @@ def test_cli_plan_and_bake_footprint_contracts(tmp_path):
     res = run("plan", "--scene", str(tmp_path / "shot.blend"), "--apply", "--json")
     assert res.returncode == 0, res.stderr
     applied = json.loads(res.stdout)["materials"][0]
-    assert applied["applied_model"] in ("multipole", "multipole-ad", "pbd-ad")  # cheaper than the default
+    assert applied["applied_model"] == applied["model"]
+    # the fastest setting within budget, or the best model where nothing saves MIN_SAVING of its time
+    within = [c for c in applied["candidates"] if c["predicted_delta_e"] <= applied["budget_delta_e"]]
+    fastest = min(within, key=lambda c: c["time_ms"])
+    if fastest["time_ms"] <= (1.0 - MIN_SAVING) * applied["full_time_ms"]:
+        assert applied["chosen"] == fastest["setting"] and applied["time_saved_ms"] > 0
+    else:
+        assert applied["chosen"] == BEST_MODEL and applied["time_saved_ms"] == 0
     assert _saved_model(tmp_path / "shot.blend") == applied["applied_model"]  # --apply saved the file
     res = run("plan", "--scene", str(tmp_path / "shot.blend"), "--camera", "Nope")
     assert res.returncode == 2 and "--camera" in res.stderr and "Traceback" not in res.stderr

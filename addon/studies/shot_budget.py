@@ -16,7 +16,10 @@ at most).
 Settings: BRDF only (the exact total, no blur: R̂(k) = R̂(0)), the classic multipole, multipole and beam
 diffusion with exact totals, the best model at twice the spectral step and at a looser tolerance, the best
 model; the chosen one is the fastest within budget, times measured here (cold: every model's memoised results
-cleared first). Then the bake's lobe search on the chosen profile, over the radii the finest pixel resolves.
+cleared first, after one untimed profile has paid the process's one-time costs: data files, the half-space
+table, imports), and it replaces the best model only where it saves at least :data:`MIN_SAVING` of its time
+(a smaller saving is within this machine's timing noise, and the best model costs nothing in colour). Then the
+bake's lobe search on the chosen profile, over the radii the finest pixel resolves.
 """
 
 from __future__ import annotations
@@ -100,6 +103,10 @@ def _cold(fn):
     return out, (time.perf_counter() - t0) * 1e3
 
 
+#: The least fraction of the best model's time a cheaper setting must save to be chosen instead of it (timings
+#: of one process vary by ±10–20 % on a busy machine; below this the choice would follow the noise).
+MIN_SAVING = 0.25
+
 #: The looser profile tolerance a plan weighs for the best model (its quadrature and k-grid; 1.5× faster for
 #: transport on the skin presets, totals unchanged).
 LOOSE_TOLERANCE = 1e-3
@@ -134,8 +141,10 @@ def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_
     def colour(step: float) -> ColourSettings:
         return ColourSettings(step, settings.illuminant, settings.working_space)
 
-    (best, _), best_ms = _cold(lambda: skin_profile(params, settings=colour(DEFAULT_STEP_NM), model=best_model,
-                                                    roughness=roughness))
+    best_profile = lambda: skin_profile(params, settings=colour(DEFAULT_STEP_NM), model=best_model,  # noqa: E731
+                                        roughness=roughness)
+    best_profile()  # untimed: the process's one-time costs (spectra, the half-space table) are no setting's
+    (best, _), best_ms = _cold(best_profile)
     k = frequencies(lo, best.r_mm)
     ref = frequency_response(best.r_mm, best.R, best.R_total, k)
     _, brdf_ms = _cold(lambda: skin_total_rgb(params, colour(DEFAULT_STEP_NM), model=best_model,
@@ -160,6 +169,8 @@ def plan_skin(params: SkinParameters, footprint_mm: tuple[float, float], budget_
                            pattern_delta_e(hat, ref, k, lo, settings.working_space), "time_ms": ms})
     within = [c for c in candidates if c["predicted_delta_e"] <= budget_de]
     chosen = min(within, key=lambda c: c["time_ms"])
+    if chosen["time_ms"] > (1.0 - MIN_SAVING) * best_ms:  # no saving worth the name: keep the best model
+        chosen = next(c for c in candidates if c["setting"] == best_model)
     lobes = fit_range = fit_error = None
     if chosen["model"] != "brdf":  # the bake's lobe search on what these pixels resolve (from half the finest one)
         from ..bake.bake import search_lobes
