@@ -361,7 +361,7 @@ def test_batched_matrix_exponential_against_closed_forms_and_scipy():
 def test_slab_from_its_half_space_equals_the_eigenmode_slab(g):
     """Two ways to a finite slab's operators: the eigenmodes of the discrete-ordinates equations
     (``slab_operators``) and the half-space's reflection R∞ carried down by e^{−(α − βR∞)z}
-    (``slab_from_halfspace``), over the hard cases: optical thickness 10⁻⁴ to 10³, albedo 0.01 to 1 − 10⁻⁹,
+    (``slab_from_halfspace``, with the beam response u∞), over the hard cases: optical thickness 10⁻⁴ to 10³, albedo 0.01 to 1 − 10⁻⁹,
     k from 0 to 10³ σt. Equal within 1e-8 of each operator's largest entry (1e-6 at τ = 10⁻⁴, where the operators
     are O(τ) and the eigenmode route and adding the slab's two halves differ from each other as much)."""
     from multilayer_skin.addon.physics.discrete_ordinates import slab_from_halfspace, slab_operators
@@ -376,12 +376,11 @@ def test_slab_from_its_half_space_equals_the_eigenmode_slab(g):
     col = lambda x: x[:, None, None]  # noqa: E731
     alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(kappa * st) * transverse[None]
     beta, m_down, m_up = col(ss) * B[None], ss[:, None] * b_down[None], ss[:, None] * b_up[None]
-    R_inf = slab_operators(alpha, beta, m_down, m_up, st, math.inf)[0]
+    R_inf, _, u_inf, _ = slab_operators(alpha, beta, m_down, m_up, st, math.inf)
     for tau in (1e-4, 0.05, 2.0, 50.0, 1e3):
         d = tau / 20.0
         eig = slab_operators(alpha, beta, m_down, m_up, st, d)
-        *prop, ok = slab_from_halfspace(alpha, beta, m_down, m_up, st, R_inf, d)
-        assert ok.all()
+        prop = slab_from_halfspace(alpha, beta, m_down, st, R_inf, u_inf, d)
         tol = 1e-6 if tau < 1e-3 else 1e-8
         for a, b in zip(eig, prop):
             scale = np.abs(a).reshape(a.shape[0], -1).max(axis=1)

@@ -12,8 +12,8 @@ Each mode has a mirror image decaying from the bottom face, and the slab's opera
 solves (:func:`slab_operators`); a half-space is the limit where the mirror images vanish. This is exact for the
 discretised directions at any optical thickness, conservative media included, with no thin starting layer and no
 doubling to depth (which lost ~Δ² of the light per unit optical depth and needed ~25 steps for a dermis).
-Where the half-space's reflection R∞ of the medium is already known (a table), a finite slab follows from it and
-one matrix exponential, with no eigenproblem (:func:`slab_from_halfspace`).
+Where the half-space's reflection R∞ and beam response u∞ of the medium are already known (a table), a finite
+slab follows from them and one matrix exponential, with no eigenproblem (:func:`slab_from_halfspace`).
 
 Units: 1/mm for the operators, mm for the thickness.
 """
@@ -126,45 +126,39 @@ def slab_operators(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up
     return R.real, T.real, u.real, d.real
 
 
-#: Largest growth max|Z| σt / max|m| of the beam's particular solution that :func:`slab_from_halfspace` accepts;
-#: beyond it the beam is near a resonance (measured ≤ 90 over 2000 random media, σt 0.1–1000 /mm, ω 0.3 to
-#: 1 − 10⁻⁶) and the caller solves the element with :func:`slab_operators`, which moves the beam's rate off the
-#: mode.
-MAX_GROWTH = 1e6
+def slab_from_halfspace(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, sigma_t, R_inf: np.ndarray,
+                        u_inf: np.ndarray, thickness_mm: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R, T, u, d): :func:`slab_operators` of a finite slab from its medium's half-space reflection R∞ (K, N, N)
+    and beam response u∞ (K, N), without an eigen-decomposition.
 
-
-def slab_from_halfspace(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, m_up: np.ndarray, sigma_t,
-                        R_inf: np.ndarray, thickness_mm: float
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(R, T, u, d, ok): :func:`slab_operators` of a finite slab from its medium's half-space reflection R∞ (K, N, N),
-    without an eigen-decomposition (``ok`` (K,): False where the beam is near a resonance and the result unusable).
-
-    In a half-space L⁻ = R∞ L⁺ at every depth, so the downward radiance obeys dL⁺/dz = −A L⁺ with A = α − β R∞
-    and is carried to depth z by G(z) = e^{−Az}; by the mirror symmetry an upward solution decays from the bottom
-    face with the same G. A slab's field is one of each, matched to the faces: with H = 1 − R∞G R∞G,
+    In a half-space L⁻ = R∞ L⁺ + e^{−σt z} u∞ at every depth (what lies below z is again a half-space, lit by
+    L⁺(z) and the beam), so the downward radiance obeys dL⁺/dz = −A L⁺ + w e^{−σt z}, A = α − β R∞,
+    w = β u∞ + m⁺, and is carried to depth d by G = e^{−Ad}, the beam's part by ∫₀^d e^{−A(d−z)} w e^{−σt z} dz:
+    both from one exponential of the bordered matrix [[−A, w], [0, −σt]] d (Van Loan 1978), which stays exact
+    where σt is a mode's decay rate (a particular solution Z e^{−σt z} is singular there, and near it magnifies
+    the table's error in R∞: 2 % in a very dark epidermis). By the mirror symmetry an upward solution decays
+    from the bottom face with the same G; with H = 1 − R∞G R∞G,
 
         R = (R∞ − G R∞ G) H⁻¹,    T = (G − R∞ R∞ G) H⁻¹,
 
-    and the beam's particular solution is completed the same way. Exact for the discretised directions (a second
-    way to the same operators: the tests hold the two within 10⁻⁸ of each operator's largest entry, 10⁻⁶ for
-    τ = 10⁻⁴); one matrix exponential (:mod:`.expm`) and one inverse per element instead of the eigenproblem
-    (fitzpatrick_iii's epidermis, 630 elements of 24 directions: 112 → 72 ms on one core, 61 → 40 ms on two,
-    the table's lookup included)."""
-    N = alpha.shape[-1]
-    G = expm(-thickness_mm * (alpha - beta @ R_inf))
+    and the slab is the half-space less the response of [0, d] to the upward light L⁻(d) the removed part sends
+    back: u = u∞ − T L⁻(d), d = L⁺(d) − R L⁻(d). Exact for the discretised directions (a second way to the same
+    operators: the tests hold the two within 10⁻⁸ of each operator's largest entry, 10⁻⁶ for τ = 10⁻⁴); one
+    matrix exponential (:mod:`.expm`) and one inverse per element instead of the eigenproblem (fitzpatrick_iii's
+    epidermis, 630 elements of 24 directions: 112 → 72 ms on one core, 61 → 40 ms on two, the table's lookup
+    included)."""
+    K, N = alpha.shape[0], alpha.shape[-1]
+    st = np.broadcast_to(np.asarray(sigma_t, dtype=float), (K,))
+    M = np.zeros((K, N + 1, N + 1))
+    M[:, :N, :N] = -thickness_mm * (alpha - beta @ R_inf)
+    M[:, :N, N] = thickness_mm * (_mv(np.broadcast_to(beta, (K, N, N)), u_inf) + m_down)
+    M[:, N, N] = -thickness_mm * st
+    E = expm(M)
+    G, down = E[:, :N, :N], E[:, :N, N]  # e^{−Ad} and the beam's diffuse L⁺(d)
     RG = R_inf @ G
     H_inv = np.linalg.inv(np.eye(N)[None] - RG @ RG)
     R = (R_inf - G @ RG) @ H_inv
     T = (G - R_inf @ RG) @ H_inv
-    st = np.broadcast_to(np.asarray(sigma_t, dtype=float), alpha.shape[:1])[:, None]
-    z_down, z_up = _beam_particular(alpha + beta, alpha - beta, m_down, m_up, st)
-    m_scale = np.max(np.abs(np.broadcast_to(m_down, z_down.shape)), axis=-1) + np.max(
-        np.abs(np.broadcast_to(m_up, z_up.shape)), axis=-1)
-    growth = np.max(np.abs(z_down) + np.abs(z_up), axis=-1) * st[:, 0]
-    ok = np.isfinite(growth) & (growth <= MAX_GROWTH * np.maximum(m_scale, 1e-300))
-    beam = np.exp(-st * thickness_mm)
-    a = _mv(H_inv, _mv(RG, z_up * beam) - z_down)  # modes decaying from the top
-    b = -z_up * beam - _mv(RG, a)  # their mirror images, decaying from the bottom
-    u = z_up + _mv(R_inf, a) + _mv(G, b)
-    d = z_down * beam + _mv(G, a) + _mv(R_inf, b)
-    return R, T, u, d, ok
+    up = _mv(R_inf, down) + np.exp(-st * thickness_mm)[:, None] * u_inf  # L⁻(d) of the half-space
+    return R, T, u_inf - _mv(T, up), down - _mv(R, up)

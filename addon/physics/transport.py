@@ -453,28 +453,24 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
                      q: Quadrature, thickness_mm: float) -> Slab:
     """Finite-slab operators of a batch of elements from their media's half-space reflection in a
     :mod:`.halfspace_table` table (:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem); the elements
-    outside the table's range, and any near a beam resonance, solved directly."""
+    outside the table's range solved directly."""
     omega, kappa, covered = _table_variables(k, sigma_t, sigma_s)
+    e = np.exp(-sigma_t * thickness_mm)
     hit = np.flatnonzero(covered)
-    N = q.mu.size
-    out = Slab(np.empty((k.size, N, N)), np.empty((k.size, N, N)), np.empty((k.size, N)), np.empty((k.size, N)),
-               np.exp(-sigma_t * thickness_mm))
-    done = np.zeros(k.size, dtype=bool)
     if hit.size:
-        st = sigma_t[hit]
-        R_inf = halfspace_table.lookup(tab, omega[hit], kappa[hit])[0]
-        *ops_hit, ok = slab_from_halfspace(*_generator(k[hit], st, sigma_s[hit], ops, streaming), st, R_inf,
-                                           thickness_mm)
-        if hit.size == k.size and ok.all():  # the usual case: every element from the table
-            return Slab(*ops_hit, out.e)
-        for name, value in zip(("R", "T", "u", "d"), ops_hit):
-            getattr(out, name)[hit[ok]] = value[ok]
-        done[hit[ok]] = True
-    if not done.all():
-        rest = ~done
-        direct = _slab_elements(k[rest], sigma_t[rest], sigma_s[rest], ops, streaming, q, thickness_mm)
-        for name in ("R", "T", "u", "d"):
-            getattr(out, name)[rest] = getattr(direct, name)
+        R_inf, u_inf = halfspace_table.lookup(tab, omega[hit], kappa[hit])
+        alpha, beta, m_down, _ = _generator(k[hit], sigma_t[hit], sigma_s[hit], ops, streaming)
+        tabled = slab_from_halfspace(alpha, beta, m_down, sigma_t[hit], R_inf, u_inf, thickness_mm)
+        if hit.size == k.size:  # the usual case: every element from the table
+            return Slab(*tabled, e)
+    N = q.mu.size
+    out = Slab(np.empty((k.size, N, N)), np.empty((k.size, N, N)), np.empty((k.size, N)), np.empty((k.size, N)), e)
+    rest = ~covered
+    direct = _slab_elements(k[rest], sigma_t[rest], sigma_s[rest], ops, streaming, q, thickness_mm)
+    for j, name in enumerate(("R", "T", "u", "d")):
+        if hit.size:
+            getattr(out, name)[hit] = tabled[j]
+        getattr(out, name)[rest] = getattr(direct, name)
     return out
 
 
