@@ -14,7 +14,7 @@ from multilayer_skin.addon.physics import transport as tr
 from multilayer_skin.addon.physics.layers import Layer, Stack
 from multilayer_skin.addon.physics.models import get_model
 from multilayer_skin.addon.physics.profile import compute_profile
-from multilayer_skin.addon.skin.parameters import skin_stack
+from multilayer_skin.addon.skin.parameters import SkinParameters, skin_stack
 from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS, load_library
 from multilayer_skin.addon.skin.spectral_profile import skin_profile
 
@@ -68,6 +68,34 @@ def test_profiles_with_the_table_equal_direct_ones(preset, melanin_factor, monke
     assert not b.warnings and np.array_equal(a.r_mm, b.r_mm)
     keep = a.R > 1e-6 * a.R.max(axis=1, keepdims=True)
     assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-4
+
+
+def test_random_skins_with_the_table_equal_direct_ones(monkeypatch):
+    """Ten random skins across the parameter space the table serves (melanin 0.002–0.5, blood 0.0005–0.3, an
+    epidermis 5 µm–1 mm, dermis scattering ×0.1–2; seeded): the profile with its layers from the table against
+    every layer solved directly, on one radial grid from 5 µm to 20 mm: within 2e-3 wherever R is above 10⁻⁵ of its
+    peak (measured ≤ 8.3e-4) and 5e-3 above 10⁻⁶ (≤ 1.5e-3; the far tails, 0.5–2 mm in blue). Before the beam was
+    carried by the bordered exponential two of these ten (melanin 0.18 and 0.21) were 1 % and 0.4 % off above
+    10⁻⁵, 9 % and 3.5 % above 10⁻⁶."""
+    rng = np.random.default_rng(11)
+    r = np.geomspace(0.005, 20.0, 160)
+    for _ in range(10):
+        skin = SkinParameters(melanin=float(np.exp(rng.uniform(math.log(0.002), math.log(0.5)))),
+                              melanin_blend=float(rng.uniform(0.0, 1.0)),
+                              hemoglobin=float(np.exp(rng.uniform(math.log(5e-4), math.log(0.3)))),
+                              oxygenation=float(rng.uniform(0.0, 1.0)),
+                              epidermis_mm=float(np.exp(rng.uniform(math.log(0.005), math.log(1.0)))),
+                              dermis_scattering_scale=float(rng.uniform(0.1, 2.0)))
+        out = {}
+        for enabled in (False, True):
+            monkeypatch.setattr(ht, "ENABLED", enabled)
+            get_model("transport").clear_caches()
+            out[enabled] = skin_profile(skin, r, model="transport", roughness=DEFAULT_ROUGHNESS)[0]
+        a, b = out[False], out[True]
+        for floor, tol in ((1e-5, 2e-3), (1e-6, 5e-3)):
+            keep = a.R > floor * a.R.max(axis=1, keepdims=True)
+            assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < tol, (floor, skin)
+    get_model("transport").clear_caches()
 
 
 def _g08(sigma_a, sigma_s, d):
