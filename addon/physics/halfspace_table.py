@@ -5,7 +5,7 @@ depend on its extinction σt by itself: the generator scales as σt [M⁻¹ − 
 for a given quadrature and phase function R and u are functions of (ω, κ) alone. For the product's default skin
 (the directions, critical cosine and Henyey–Greenstein g of :data:`TABLE_KEYS`), the dermis of every profile is
 such a half-space at ~30 frequencies per wavelength, and the epidermis, a finite slab, is built from its own
-medium's half-space R (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile's 4 × 6
+medium's half-space R and u (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile's 4 × 6
 solve (the totals' azimuth-averaged solve keeps its own, two per wavelength). This module tabulates R, u on a
 lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0) and
 y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700

@@ -107,8 +107,9 @@ def _cold(fn):
 #: of one process vary by ±10–20 % on a busy machine; below this the choice would follow the noise).
 MIN_SAVING = 0.25
 
-#: The looser profile tolerance a plan weighs for the best model (its quadrature and k-grid; 1.5× faster for
-#: transport on the skin presets, totals unchanged).
+#: The looser profile tolerance a plan weighs for the best model (its radial grid and k-grid, the same directions;
+#: totals unchanged): 1.5× faster where a layer is solved by its eigenproblems, within ~5 % of the default where
+#: the half-space table serves the skin's layers.
 LOOSE_TOLERANCE = 1e-3
 
 
