@@ -102,6 +102,33 @@ def test_single_scattering_total_is_the_surface_integral_of_the_profile(case):
 
 
 
+@pytest.mark.parametrize("case", [(0.1, 20.0, 0.0, 1.4, 0.1), (0.1, 20.0, 0.8, 1.4, math.inf),
+                                  (2.0, 10.0, 0.9, 1.33, 0.02), (0.3, 20.0, 0.5, 1.0, 0.2), (0.3, 20.0, -0.3, 0.8, 0.2)])
+def test_smooth_face_single_scattering_against_adaptive_quadrature(case):
+    """The once-scattered R(r) under a smooth face (η > 1 with its critical depth, η = 1, η < 1), thin and thick
+    layers, against scipy's adaptive quadrature over depth of the same integrand, from 10⁻⁶ to 50 mean free paths:
+    within 1e-9 (measured 3e-13; the uniform nodes in s before the u² substitution were 2.5e-4 off, the √ of
+    the Fresnel transmission at the critical angle limiting them)."""
+    sa, ss, g, eta, d = case
+    st = sa + ss
+
+    def f(t, r):
+        dist = math.hypot(r, t)
+        c = t / dist
+        den = 1 + g * g + 2 * g * c
+        trans = 1 - float(bd.fresnel_unpolarised(np.array([c]), eta)[0])
+        return ss * math.exp(-st * (t + dist)) * (1 - g * g) / (4 * math.pi * den**1.5) * trans * c / dist**2
+
+    for r in np.geomspace(1e-6, 50.0, 12) / st:
+        t_c = r * math.sqrt(max(eta * eta - 1, 0.0))
+        hi = min(d, t_c + 45.0 / st)
+        want = 0.0 if hi <= t_c else integrate.quad(
+            f, t_c, hi, args=(r,), points=[p for p in (r, 10 * r, 1 / st) if t_c < p < hi] or None,
+            limit=800, epsrel=1e-12, epsabs=0.0)[0]
+        got = bd.single_scattering(sa, ss, g, eta, d, np.array([r]))[0]
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-300), r
+
+
 @pytest.mark.parametrize("tau", [0.003, 0.01, 0.3, 3.0])
 def test_single_scattering_of_thin_slabs_closed_form(tau):
     """Index-matched isotropic slab of optical thickness τ, normal incidence (Chandrasekhar's single-scattering
@@ -233,8 +260,9 @@ def test_totals_only_energy_guard_is_a_warning():
 def test_fast_single_scattering_matches_a_finer_quadrature(case):
     """The interpolated once-scattered R(r) against the exact integral with twice the Gauss nodes (n = 96, the
     second method) at 2000 radii from 1e-7 to 80 mean free paths: within 5e-4 wherever R_ss is above 1e-6 of its
-    value at one mean free path (measured ≤ 2.6e-4, as close as the 48-node integral it interpolates: ≤ 3.2e-4), 0
-    beyond 60 mean free paths, and never negative."""
+    value at one mean free path (measured ≤ 3.0e-4 under a rough face, as close as the 48-node integral it
+    interpolates; under a smooth face, where that integral is exact, the interpolation's own 3.3e-5), 0 beyond 60
+    mean free paths, and never negative."""
     sa, ss, g, eta, d, st, rough = case
     sigma_t = sa + ss if st is None else st
     r = np.geomspace(1e-7 / sigma_t, 80.0 / sigma_t, 2000)

@@ -361,7 +361,10 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     t_c ≤ t ≤ d, t_c = r√(η² − 1) being the depth above which the way out is totally internally reflected. With
     t = r sinh s (so dt/ρ² = ds/ρ) both the 1/ρ² peak of the light leaving near the entry point (t ≲ r) and the
     exponential tail (t ~ 1/σt) are smooth in s, far below and far above a mean free path alike: ``n``
-    Gauss–Legendre nodes in s up to min(d, t_c + 20/σt). (Exponential depth sampling, as in pbrt-v3's
+    Gauss–Legendre nodes in s up to the bottom or to where the path's attenuation e^{−σt r eˢ} (t + ρ = r eˢ) has
+    fallen by e^{−36}, in s = s_c + (s_hi − s_c)u² under a smooth face, which makes the √ of the Fresnel
+    transmission at the critical angle analytic (against adaptive quadrature: 1e-12 where the uniform nodes were
+    3e-4 off). (Exponential depth sampling, as in pbrt-v3's
     ``BeamDiffusionSS``, missed the peak: 128 samples were > 1 % low below r σt = 0.03, −94 % at 10⁻⁴.)
     ``sigma_t`` replaces the attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS correction,
     Nakajima & Tanaka 1988); the source stays σs·p. ``roughness`` > 0: a rough (GGX) top face, whose internal
@@ -375,33 +378,48 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
         return out
     near = (r_all * st < 60.0) & (r_all > 0)  # beyond 60 mean free paths every path is < e^{−60}
     r = r_all[near][:, None]
-    t_c = r * np.sqrt(max(eta * eta - 1.0, 0.0))
-    t_hi = np.minimum(thickness_mm, t_c + 20.0 / st)
-    s_c, s_hi = np.arcsinh(t_c / r), np.arcsinh(t_hi / r)
+    x_r = st * r  # the entry distance in mean free paths
+    s_c = math.asinh(math.sqrt(max(eta * eta - 1.0, 0.0)))  # t_c = r sinh s_c
+    s_d = np.arcsinh(thickness_mm / r)  # the layer's bottom
     x, w = _gauss_legendre(n)
+    u, w_u = 0.5 * (x + 1.0), 0.5 * w
 
-    def part(s_lo: np.ndarray, s_up: np.ndarray) -> np.ndarray:
-        s = s_lo + 0.5 * (s_up - s_lo) * (x + 1.0)
-        t, dist, cos_o = r * np.sinh(s), r * np.cosh(s), np.tanh(s)
+    def part(s_lo: np.ndarray, s_up: np.ndarray, square: bool) -> np.ndarray:
+        span = s_up - s_lo
+        if square:  # s = s_lo + span u²: the √ of 1 − F(cos θ) at the critical cosine becomes analytic in u
+            s, ds = s_lo + span * u * u, span * 2.0 * u * w_u
+        else:
+            s, ds = s_lo + span * u, span * w_u
+        e = np.exp(s)  # t = r sinh s, ρ = r cosh s, cos θ = tanh s, t + ρ = r eˢ: one exponential for all four
+        dist, cos_o = 0.5 * r * (e + 1.0 / e), (e * e - 1.0) / (e * e + 1.0)
         # scattering angle between the beam (down) and the way out (up, towards r): cos θ = −t/dist
         denom = 1 + g * g + 2 * g * cos_o
         phase = (1 - g * g) / (4 * np.pi * denom * np.sqrt(denom))
         trans = 1.0 - (rough_exit_reflectance(cos_o, eta, roughness) if roughness > 0
                        else fresnel_unpolarised(cos_o, eta))
-        f = sigma_s * np.exp(-st * (t + dist)) / dist * phase * trans * cos_o
-        return np.where(s_up > s_lo, 0.5 * (s_up - s_lo) * (f @ w)[:, None], 0.0)[:, 0]
+        f = sigma_s * np.exp(-x_r * e) / dist * phase * trans * cos_o
+        return np.where(span > 0, (f * ds).sum(axis=1)[:, None], 0.0)[:, 0]
 
-    total = part(s_c, s_hi)
+    def cut(s_lo: float) -> np.ndarray:
+        """Where the path's attenuation e^{−σt r eˢ} has fallen by e^{−SS_CUT} from its value at s_lo."""
+        return np.log(math.exp(s_lo) + SS_CUT / x_r)
+
+    total = part(np.full_like(r, s_c), np.minimum(s_d, cut(s_c)), square=roughness <= 0)
     if roughness > 0 and eta > 1.0:
-        total = total + part(np.zeros_like(s_c), np.minimum(s_c, np.arcsinh(min(thickness_mm, 20.0 / st) / r)))
+        total = total + part(np.zeros_like(r), np.minimum(np.minimum(s_d, s_c), cut(0.0)), square=False)
     out[near] = total
     return out
 
 
+#: How far (in e-folds of the path's attenuation) :func:`single_scattering` integrates past the shortest way out.
+SS_CUT = 36.0
+
+
 #: Nodes per decade of x = σt r, over :data:`SS_TABLE_RANGE`, at which :func:`single_scattering_fast` evaluates
-#: :func:`single_scattering` exactly before interpolating: against the exact values at 2000 radii (skin presets,
-#: smooth and rough faces, thin films and half-spaces; tests) within 2e-5 relative where R_ss is above 1e-12 of
-#: its value at one mean free path (16 per decade: 4e-4).
+#: :func:`single_scattering` exactly before interpolating: against the exact values at 2000 radii within 5.2e-4
+#: relative where R_ss is above 1e-12 of its value at one mean free path (the fitzpatrick presets' epidermis
+#: under the default rough face, worst 3–18 mean free paths out, re-measured 2026-12), 3.3e-5 under a smooth face
+#: (a half-space; tests).
 SS_PER_DECADE = 32
 SS_TABLE_RANGE = (1e-6, 59.5)
 #: Below SS_NEAR_FIELD mean free paths r R_ss tends to a constant (R_ss ∝ 1/r), smooth in ln r: SS_NEAR_PER_DECADE
