@@ -62,9 +62,10 @@ class EeveeResponse:
         rho = float(np.clip(rho, self.rho[0], self.rho[-1]))
         i = int(np.clip(np.searchsorted(self.rho, rho) - 1, 0, self.rho.size - 2))
         t = (rho - self.rho[i]) / (self.rho[i + 1] - self.rho[i])
-        x = np.asarray(x_over_r, dtype=float)
-        rows = [np.interp(x, self.x_over_r, self.shape[k], left=0.0, right=1.0) for k in (i, i + 1)]
-        return (1 - t) * rows[0] + t * rows[1]
+        # the two measured rows blended first: interpolation is linear in the values, so this is the blend of the
+        # two rows' interpolants (0 and 1 beyond the grid alike) for one pass over x instead of two
+        row = (1 - t) * self.shape[i] + t * self.shape[i + 1]
+        return np.interp(np.asarray(x_over_r, dtype=float), self.x_over_r, row, left=0.0, right=1.0)
 
     def edge(self, albedo, radius_mm, x_mm) -> np.ndarray:
         """E(x) (3, nx) of a Principled lobe with per-channel ``albedo`` and ``radius_mm`` (Scale 1) at ``x_mm``."""
