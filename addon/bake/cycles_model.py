@@ -138,9 +138,16 @@ class Response:
         return gx, np.concatenate([np.zeros((self.albedo.size, 1)), self.cdf, self.total[:, None]], axis=1)
 
     def cdf_at(self, A, a_over_r) -> np.ndarray:
-        """C(a/r; A) for scalar A and an array of a/r (0 below the grid, the total above)."""
-        a_over_r = np.asarray(a_over_r, dtype=float)
-        return self.cdf_many(np.array([float(A)]), a_over_r.reshape(1, -1))[0].reshape(a_over_r.shape)
+        """C(a/r; A) for scalar A and an array of a/r of any shape (0 below the grid, the total above):
+        :meth:`cdf_many`'s interpolant, the two albedo rows blended first (it is linear in them) and then one
+        interpolation in ln a/r, which a radius scan at one Base Color needs."""
+        gx, gy = self._extended
+        A = float(np.clip(float(A), self.albedo[0], self.albedo[-1]))
+        i = int(np.clip(np.searchsorted(self.albedo, A) - 1, 0, self.albedo.size - 2))
+        t = (A - self.albedo[i]) / (self.albedo[i + 1] - self.albedo[i])
+        row = (1 - t) * gy[i] + t * gy[i + 1]  # its last node is the blended total, what lies above the grid
+        x = np.log(np.maximum(np.asarray(a_over_r, dtype=float), 1e-300))
+        return np.interp(x, gx, row, left=0.0, right=float(row[-1]))
 
     def cdf_many(self, A: np.ndarray, a_over_r: np.ndarray) -> np.ndarray:
         """C(a/r; A) (M, P) for albedos A (M,) and a/r (M, P): bilinear in A and ln a/r, from 0 one unit of

@@ -75,7 +75,7 @@ def _one_lobe(resp: Response, total: float, radii: np.ndarray, tc: np.ndarray):
     A, ok = resp.albedo_for_total(total)
 
     def errors(log_r: np.ndarray) -> np.ndarray:
-        scan = resp.cdf_many(np.full(log_r.size, A), radii[None, :] / np.exp(log_r)[:, None])
+        scan = resp.cdf_at(A, radii[None, :] / np.exp(log_r)[:, None])
         return np.max(np.abs(scan - tc[None, :]), axis=1) / total
 
     # the error is piecewise smooth in ln r: a scan of 241 radii over 10⁻³…10³ mm, then two finer scans around the
