@@ -645,7 +645,8 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
         R_in, u_in = parts[-1].Rt, parts[-1].ut
         for part in reversed(parts[:-1]):
             R_in, u_in = _cover(part, R_in, u_in)
-        U = np.linalg.solve(np.eye(N)[None] - R_in @ F_t[None], u_in[..., None])[..., 0]
+        # the face's reflection is diagonal in the real basis (one Fresnel value per cosine): R F scales columns
+        U = np.linalg.solve(np.eye(N)[None] - R_in * np.diag(F_t)[None, None, :], u_in[..., None])[..., 0]
         return U @ out_t - R_ss, zeros, zeros.copy(), R_ss, zeros.copy()
     inner = parts[0]
     for part in parts[1:]:
@@ -658,7 +659,8 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
     s_bot = beam_down[:, None] * inner.dt + beam_up[:, None] * inner.ub
     # diffuse light between the faces: U (up, at the top face), D (down, at the bottom face)
     eye = np.eye(N)[None]
-    A = np.block([[eye - inner.Rt @ F_t, -inner.Tb @ F_b], [-inner.Tt @ F_t, eye - inner.Rb @ F_b]])
+    f_t, f_b = np.diag(F_t)[None, None, :], np.diag(F_b)[None, None, :]  # diagonal faces: column scalings
+    A = np.block([[eye - inner.Rt * f_t, -inner.Tb * f_b], [-inner.Tt * f_t, eye - inner.Rb * f_b]])
     X = np.linalg.solve(A, np.concatenate([s_top, s_bot], axis=1)[..., None])[..., 0]
     U, D = X[:, :N], X[:, N:]
     R_hat = U @ out_t + (1.0 - F_t0) * e * beam_up
