@@ -57,7 +57,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
-from .lagrange import UniformRuns
+from .lagrange import UniformRuns, evaluate_runs
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -473,6 +473,29 @@ def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float,
     # R_ss ∝ 1/r inside the first node: r R_ss constant there
     ln_rf = np.where(x < runs.start, runs.values[0], runs(np.maximum(x, runs.start)))
     out[live] = np.exp(ln_rf - x)
+    return out
+
+
+def single_scattering_fast_layers(layers: list[tuple], r_mm: np.ndarray) -> np.ndarray:
+    """:func:`single_scattering_fast` of several layers at the same radii (L, Nr), 1/mm²; each of ``layers`` its
+    arguments (σa, σs, g, η, d, σt or None, roughness). The tables are interpolated in one vectorised pass
+    (:func:`.lagrange.evaluate_runs`): a profile's 21 channels cost one evaluation's overhead, not 21."""
+    r = np.asarray(r_mm, dtype=float)
+    out = np.zeros((len(layers), r.size))
+    tables = [_single_scattering_table(*args) for args in layers]
+    live = [i for i, t in enumerate(tables) if t is not None]
+    for i, args in enumerate(layers):
+        if tables[i] is None:  # R_ss vanishes at a node: exactly
+            sa, ss, g, eta, d, st, rough = args
+            out[i] = single_scattering(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
+    if live:
+        x = np.log(np.where(r > 0, r, 1.0))
+        ln_rf = evaluate_runs([tables[i] for i in live], x)
+        for row, i in zip(ln_rf, live):
+            t = tables[i]
+            inside = (r > 0) & (r <= math.exp(t.end))
+            # R_ss ∝ 1/r inside the first node: r R_ss constant there
+            out[i, inside] = np.exp(np.where(x < t.start, t.values[0], row)[inside] - x[inside])
     return out
 
 

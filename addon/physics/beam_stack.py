@@ -21,7 +21,7 @@ import warnings
 
 import numpy as np
 
-from .beam_diffusion import layered_spectra_beam, single_scattering_fast, single_scattering_total
+from .beam_diffusion import layered_spectra_beam, single_scattering_fast_layers, single_scattering_total
 from .layers import Stack
 from .stacking import StackSpectra
 
@@ -57,7 +57,8 @@ def single_scattering_totals(stack: Stack) -> np.ndarray:
 
 def single_scattering_profile(stack: Stack, r_mm: np.ndarray) -> np.ndarray:
     """R_ss(r) of the top layer (C, Nr), 1/mm²."""
-    return np.array([single_scattering_fast(*_top_single_scattering(stack, c), r_mm) for c in range(stack.n_channels)])
+    return single_scattering_fast_layers([(*_top_single_scattering(stack, c), None, 0.0)
+                                          for c in range(stack.n_channels)], r_mm)
 
 
 def beam_totals(stack: Stack, model: str = "pbd-ad") -> tuple[np.ndarray, np.ndarray]:

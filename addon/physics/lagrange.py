@@ -44,3 +44,23 @@ class UniformRuns:
         f = (x - self.x0[j]) / self.h[j]
         i = np.clip(np.floor(f).astype(np.intp), 1, self.n[j] - 3)
         return np.sum(cubic_weights(f - i) * self.values[(self.offset[j] + i)[..., None] + np.arange(-1, 3)], axis=-1)
+
+
+def evaluate_runs(tables: list[UniformRuns], x: np.ndarray) -> np.ndarray:
+    """[t(x) for t in tables] (T, P), x clipped to each table's [start, end]: the same stencils and weights as
+    :meth:`UniformRuns.__call__`, with the tables' runs joined so that the arithmetic runs once for all of them
+    (a profile's channels: one pass instead of one per channel, whose ~15 small array operations each had cost
+    more than their arithmetic)."""
+    x = np.asarray(x, dtype=float)
+    first_run = np.cumsum([0] + [t.ends.size for t in tables[:-1]])
+    first_value = np.cumsum([0] + [t.values.size for t in tables[:-1]])
+    x0, h, n = (np.concatenate([getattr(t, name) for t in tables]) for name in ("x0", "h", "n"))
+    offset = np.concatenate([t.offset + v for t, v in zip(tables, first_value)])
+    values = np.concatenate([t.values for t in tables])
+    xs = np.stack([np.clip(x, t.start, t.end) for t in tables])
+    j = np.stack([np.minimum(np.searchsorted(t.ends, row), t.ends.size - 1) + b
+                  for t, row, b in zip(tables, xs, first_run)])
+    f = (xs - x0[j]) / h[j]
+    i = np.clip(np.floor(f).astype(np.intp), 1, n[j] - 3)
+    return np.sum(cubic_weights(f - i) * values[(offset[j] + i)[..., None] + np.arange(-1, 3)], axis=-1)
+

@@ -38,7 +38,7 @@ series is kept to the order the product quadrature carries
 (:func:`legendre_order`), and the forward peak g^{order+1} stays in the beam. The once-scattered
 light of the top layer is then replaced by its exact value with the real
 Henyey–Greenstein phase function (Nakajima & Tanaka 1988), evaluated in r by
-:func:`.beam_diffusion.single_scattering_fast`. The spectra returned here are the
+:func:`.beam_diffusion.single_scattering_fast_layers`. The spectra returned here are the
 multiply scattered part only.
 
 Units: mm, 1/mm. All layers must share one refractive index (no refraction
@@ -58,7 +58,7 @@ import numpy as np
 
 from ..errors import InputError
 from . import halfspace_table
-from .beam_diffusion import single_scattering_fast, single_scattering_total
+from .beam_diffusion import single_scattering_fast_layers, single_scattering_total
 from .blas import one_blas_thread
 from .discrete_ordinates import slab_from_halfspace, slab_operators
 from .fresnel import fresnel_unpolarised
@@ -1031,11 +1031,9 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
     forward peak is still "unscattered", so the once-scattered light that
     replaces the solver's own is the scaled problem's (Nakajima & Tanaka 1988).
     """
-    out, order = [], _setting_order(stack, tolerance)
-    for c in range(stack.n_channels):
-        sa, ss, g, eta, d, st, rough = _top_single_scattering(stack, c, order)
-        out.append(single_scattering_fast(sa, ss, g, eta, d, r_mm, sigma_t=st, roughness=rough))
-    return np.array(out)
+    order = _setting_order(stack, tolerance)
+    return single_scattering_fast_layers([_top_single_scattering(stack, c, order) for c in range(stack.n_channels)],
+                                         r_mm)
 
 
 def single_scattering_totals(stack: Stack, tolerance: float = 1e-4) -> np.ndarray:

@@ -1,0 +1,52 @@
+"""Local cubic interpolation on uniform runs, and its batched evaluation over several tables."""
+
+import math
+
+import numpy as np
+from multilayer_skin.addon.physics import beam_diffusion as bd
+from multilayer_skin.addon.physics.lagrange import UniformRuns, evaluate_runs
+
+
+def _cubic(x):
+    return 0.3 * x**3 - 1.2 * x**2 + 0.5 * x - 2.0
+
+
+def _runs(x0, steps, counts, f):
+    """Consecutive runs starting at x0, each of the given spacing and node count, sampled from f."""
+    runs, a = [], x0
+    for h, m in zip(steps, counts):
+        runs.append((a, h, f(a + h * np.arange(m))))
+        a += h * (m - 1)
+    return UniformRuns(runs)
+
+
+def test_runs_reproduce_a_cubic_exactly():
+    """Four-node Lagrange stencils are exact for cubics, one-sided ones at the runs' ends included (closed form)."""
+    t = _runs(-1.0, [0.1, 0.37, 0.05], [7, 5, 9], _cubic)
+    x = np.linspace(t.start, t.end, 501)
+    assert np.allclose(t(x), _cubic(x), rtol=0, atol=1e-12)
+
+
+def test_batched_evaluation_equals_each_table():
+    """evaluate_runs against each table's own call (the second method), tables of different runs and ranges; x
+    outside a table's range is clipped to its ends."""
+    tables = [_runs(-1.0, [0.1, 0.37], [7, 5], np.sin), _runs(0.5, [0.02, 0.2, 0.1], [4, 6, 8], np.exp),
+              _runs(-3.0, [1.0], [12], np.cos)]
+    x = np.linspace(-4.0, 5.0, 333)
+    got = evaluate_runs(tables, x)
+    for row, t in zip(got, tables):
+        assert np.array_equal(row, t(np.clip(x, t.start, t.end)))
+
+
+def test_single_scattering_of_several_layers_equals_one_at_a_time():
+    """single_scattering_fast_layers against single_scattering_fast per layer (rough and smooth faces, a film whose
+    once-scattered light a smooth face traps beyond its critical distance — no table, evaluated exactly — and a
+    non-scattering layer), at r = 0, inside the tables' first node, across them and beyond 60 mean free paths."""
+    layers = [(0.5, 40.0, 0.8, 1.4, 0.1, 0.5 + 40.0 * (1 - 0.8**8), 0.4), (0.05, 20.0, 0.0, 1.4, math.inf, None, 0.0),
+              (0.1, 0.9, 0.0, 1.4, 2.0, None, 0.0), (1.0, 0.0, 0.0, 1.4, 0.3, None, 0.4),
+              (0.01, 100.0, 0.95, 1.33, 0.001, None, 0.8)]
+    r = np.concatenate([[0.0], np.geomspace(1e-9, 50.0, 400)])
+    got = bd.single_scattering_fast_layers(layers, r)
+    for row, (sa, ss, g, eta, d, st, rough) in zip(got, layers):
+        want = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
+        assert np.allclose(row, want, rtol=1e-14, atol=0.0)
