@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid, trapezoid
+from scipy.ndimage import maximum_filter1d
 
 from ..errors import InputError
 from .beam_stack import energy_guard, smoothing_width
@@ -144,9 +145,11 @@ def plan_grid(stack: Stack, tolerance: float, smoothing_mm: float | None = None)
 
 
 def _envelope(density: np.ndarray, span: int) -> np.ndarray:
-    """Running maximum of each row over the next ``span`` grid points (so a ringing lobe's zero crossings vanish)."""
-    padded = np.pad(density, ((0, 0), (0, span)), mode="edge")
-    return np.lib.stride_tricks.sliding_window_view(padded, span + 1, axis=-1).max(axis=-1)
+    """Running maximum of each row over the point and the next ``span`` grid points, the last value repeated past
+    the end (so a ringing lobe's zero crossings vanish): scipy's running-maximum filter, O(N) per row, its window
+    shifted to start at the point (a sliding-window maximum over ``span`` + 1 values was 4× slower at skin spans)."""
+    size = span + 1
+    return maximum_filter1d(density, size=size, axis=-1, mode="nearest", origin=-(size // 2))
 
 
 def radial_extent(functions: list[tuple[np.ndarray, np.ndarray, np.ndarray]], grid: LogGrid, tolerance: float,
