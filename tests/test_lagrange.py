@@ -39,14 +39,18 @@ def test_batched_evaluation_equals_each_table():
 
 
 def test_single_scattering_of_several_layers_equals_one_at_a_time():
-    """single_scattering_fast_layers against single_scattering_fast per layer (rough and smooth faces, a film whose
-    once-scattered light a smooth face traps beyond its critical distance — no table, evaluated exactly — and a
-    non-scattering layer), at r = 0, inside the tables' first node, across them and beyond 60 mean free paths."""
+    """single_scattering_fast_layers of several layers against each layer alone (the joined tables' offsets must
+    keep every channel on its own runs): rough and smooth faces, a film whose once-scattered light a smooth face
+    traps beyond its critical distance (no table: evaluated exactly) and a non-scattering layer, at r = 0, inside
+    the tables' first node, across them and beyond 60 mean free paths. Against the exact integral:
+    tests/test_beam_diffusion.py."""
     layers = [(0.5, 40.0, 0.8, 1.4, 0.1, 0.5 + 40.0 * (1 - 0.8**8), 0.4), (0.05, 20.0, 0.0, 1.4, math.inf, None, 0.0),
               (0.1, 0.9, 0.0, 1.4, 2.0, None, 0.0), (1.0, 0.0, 0.0, 1.4, 0.3, None, 0.4),
               (0.01, 100.0, 0.95, 1.33, 0.001, None, 0.8)]
     r = np.concatenate([[0.0], np.geomspace(1e-9, 50.0, 400)])
-    got = bd.single_scattering_fast_layers(layers, r)
-    for row, (sa, ss, g, eta, d, st, rough) in zip(got, layers):
-        want = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
-        assert np.allclose(row, want, rtol=1e-14, atol=0.0)
+    together = bd.single_scattering_fast_layers(layers, r)
+    for row, layer in zip(together, layers):
+        alone = bd.single_scattering_fast_layers([layer], r)[0]
+        assert np.array_equal(row, alone)
+        assert np.all(row >= 0.0) and row[0] == 0.0
+    assert np.all(together[3] == 0.0)  # no scattering, no once-scattered light

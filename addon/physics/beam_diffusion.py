@@ -363,8 +363,8 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     exponential tail (t ~ 1/σt) are smooth in s, far below and far above a mean free path alike: ``n``
     Gauss–Legendre nodes in s up to the bottom or to where the path's attenuation e^{−σt r eˢ} (t + ρ = r eˢ) has
     fallen by e^{−36}, in s = s_c + (s_hi − s_c)u² under a smooth face, which makes the √ of the Fresnel
-    transmission at the critical angle analytic (against adaptive quadrature: 1e-12 where the uniform nodes were
-    3e-4 off). (Exponential depth sampling, as in pbrt-v3's
+    transmission at the critical angle analytic (against adaptive quadrature: 3e-13 where the uniform nodes were
+    2.5e-4 off). (Exponential depth sampling, as in pbrt-v3's
     ``BeamDiffusionSS``, missed the peak: 128 samples were > 1 % low below r σt = 0.03, −94 % at 10⁻⁴.)
     ``sigma_t`` replaces the attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS correction,
     Nakajima & Tanaka 1988); the source stays σs·p. ``roughness`` > 0: a rough (GGX) top face, whose internal
@@ -462,18 +462,10 @@ def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float,
     decade (cached per layer): ln(r R_ss) is smooth in ln r (R_ss ∝ 1/r near the entry point, an exponential
     decay far out), so it is interpolated (local cubics, :mod:`.lagrange`) between exact nodes from 10⁻⁶ to 60
     mean free paths; inside, the 1/r law; beyond, 0 (the exact function stops at 60, below e^{−59} of the light).
-    Exact evaluation where R_ss vanishes at a node."""
+    Exact evaluation where R_ss vanishes at a node. One layer of :func:`single_scattering_fast_layers`."""
     r = np.asarray(r_mm, dtype=float)
-    runs = _single_scattering_table(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
-    if runs is None:
-        return single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, r, sigma_t=sigma_t, roughness=roughness)
-    out = np.zeros(r.shape)
-    live = (r > 0) & (r <= math.exp(runs.end))
-    x = np.log(r[live])
-    # R_ss ∝ 1/r inside the first node: r R_ss constant there
-    ln_rf = np.where(x < runs.start, runs.values[0], runs(np.maximum(x, runs.start)))
-    out[live] = np.exp(ln_rf - x)
-    return out
+    layer = (sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)
+    return single_scattering_fast_layers([layer], r.ravel())[0].reshape(r.shape)
 
 
 def single_scattering_fast_layers(layers: list[tuple], r_mm: np.ndarray) -> np.ndarray:

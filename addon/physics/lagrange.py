@@ -63,4 +63,3 @@ def evaluate_runs(tables: list[UniformRuns], x: np.ndarray) -> np.ndarray:
     f = (xs - x0[j]) / h[j]
     i = np.clip(np.floor(f).astype(np.intp), 1, n[j] - 3)
     return np.sum(cubic_weights(f - i) * values[(offset[j] + i)[..., None] + np.arange(-1, 3)], axis=-1)
-
