@@ -142,12 +142,18 @@ class Response:
         :meth:`cdf_many`'s interpolant, the two albedo rows blended first (it is linear in them) and then one
         interpolation in ln a/r, which a radius scan at one Base Color needs."""
         gx, gy = self._extended
-        A = float(np.clip(float(A), self.albedo[0], self.albedo[-1]))
-        i = int(np.clip(np.searchsorted(self.albedo, A) - 1, 0, self.albedo.size - 2))
-        t = (A - self.albedo[i]) / (self.albedo[i + 1] - self.albedo[i])
+        i, t = self._bracket(float(A))
+        i, t = int(i), float(t)
         row = (1 - t) * gy[i] + t * gy[i + 1]  # its last node is the blended total, what lies above the grid
         x = np.log(np.maximum(np.asarray(a_over_r, dtype=float), 1e-300))
         return np.interp(x, gx, row, left=0.0, right=float(row[-1]))
+
+    def _bracket(self, A) -> tuple[np.ndarray, np.ndarray]:
+        """(i, t): the measured Base Color at or below each A (clamped to the measured range; i ≤ n − 2) and the
+        fraction t of the way to the next, the weights of the bilinear interpolant's two albedo rows."""
+        A = np.clip(np.asarray(A, dtype=float), self.albedo[0], self.albedo[-1])
+        i = np.clip(np.searchsorted(self.albedo, A) - 1, 0, self.albedo.size - 2)
+        return i, (A - self.albedo[i]) / (self.albedo[i + 1] - self.albedo[i])
 
     def cdf_many(self, A: np.ndarray, a_over_r: np.ndarray) -> np.ndarray:
         """C(a/r; A) (M, P) for albedos A (M,) and a/r (M, P): bilinear in A and ln a/r, from 0 one unit of
@@ -161,11 +167,9 @@ class Response:
     def _interpolate(self, A: np.ndarray, a_over_r: np.ndarray, slopes: bool) -> tuple:
         """The bilinear interpolant of :meth:`cdf_many`, with its slopes only where asked (the fit's scans and
         final mixture need none)."""
-        nA = self.albedo.size
-        A = np.clip(np.asarray(A, dtype=float), self.albedo[0], self.albedo[-1])
-        i = np.clip(np.searchsorted(self.albedo, A) - 1, 0, nA - 2)
+        i, t = self._bracket(A)
         dA = (self.albedo[i + 1] - self.albedo[i])[:, None]
-        t = (A[:, None] - self.albedo[i][:, None]) / dA
+        t = t[:, None]
         gx, gy = self._extended
         x = np.log(np.maximum(np.asarray(a_over_r, dtype=float), 1e-300))
         j = np.clip(np.searchsorted(gx, x, side="right") - 1, 0, gx.size - 2)

@@ -38,19 +38,15 @@ class UniformRuns:
         return float(self.ends[-1])
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Values at each x in [start, end]."""
-        x = np.asarray(x, dtype=float)
-        j = np.minimum(np.searchsorted(self.ends, x), self.ends.size - 1)  # the run whose end is at or above x
-        f = (x - self.x0[j]) / self.h[j]
-        i = np.clip(np.floor(f).astype(np.intp), 1, self.n[j] - 3)
-        return np.sum(cubic_weights(f - i) * self.values[(self.offset[j] + i)[..., None] + np.arange(-1, 3)], axis=-1)
+        """Values at each x in [start, end] (:func:`evaluate_runs` of this table alone)."""
+        return evaluate_runs([self], x)[0]
 
 
 def evaluate_runs(tables: list[UniformRuns], x: np.ndarray) -> np.ndarray:
-    """[t(x) for t in tables] (T, P), x clipped to each table's [start, end]: the same stencils and weights as
-    :meth:`UniformRuns.__call__`, with the tables' runs joined so that the arithmetic runs once for all of them
-    (a profile's channels: one pass instead of one per channel, whose ~15 small array operations each had cost
-    more than their arithmetic)."""
+    """[t(x) for t in tables] (T, *x.shape), x clipped to each table's [start, end]: each point from the cubic of its
+    own run's four nearest nodes (the run whose end is at or above it), the tables' runs joined so that the
+    arithmetic runs once for all of them (a profile's channels: one pass instead of one per channel, whose ~15
+    small array operations each had cost more than their arithmetic)."""
     x = np.asarray(x, dtype=float)
     first_run = np.cumsum([0] + [t.ends.size for t in tables[:-1]])
     first_value = np.cumsum([0] + [t.values.size for t in tables[:-1]])
