@@ -7,13 +7,20 @@ machine whose cores are busy (Blender rendering, a second bake) that collapses: 
 machine: one thread is faster there too). threadpoolctl limits the threads of the BLAS libraries loaded in this
 process for the duration of a call only, so the user's own numpy work elsewhere in Blender keeps its setting
 (no environment variables). Without threadpoolctl the calls run unchanged.
+
+The limit is process-wide, so calls that overlap in several threads (a bake's lookup samples, two bakes) share one:
+the first to enter sets it, the last to leave restores the caller's setting. Each call setting and restoring its
+own would let the first to leave lift the limit under the others, and the last restore the limited value for good.
 """
 
 from __future__ import annotations
 
 import functools
+import threading
 
 _CONTROLLER: list = []
+_LOCK = threading.Lock()
+_HELD = {"calls": 0, "limiter": None}  # calls inside the limit now, and threadpoolctl's limiter they share
 
 
 def _controller():
@@ -28,14 +35,30 @@ def _controller():
     return _CONTROLLER[0]
 
 
+def _enter() -> None:
+    with _LOCK:
+        if _HELD["calls"] == 0:
+            ctl = _controller()
+            _HELD["limiter"] = None if ctl is None else ctl.limit(limits=1, user_api="blas")
+        _HELD["calls"] += 1
+
+
+def _leave() -> None:
+    with _LOCK:
+        _HELD["calls"] -= 1
+        if _HELD["calls"] == 0 and _HELD["limiter"] is not None:
+            _HELD["limiter"].restore_original_limits()
+            _HELD["limiter"] = None
+
+
 def one_blas_thread(fn):
-    """Decorator: run ``fn`` with the BLAS libraries limited to one thread."""
+    """Decorator: run ``fn`` with the BLAS libraries limited to one thread (shared by overlapping calls)."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        ctl = _controller()
-        if ctl is None:
+        _enter()
+        try:
             return fn(*args, **kwargs)
-        with ctl.limit(limits=1, user_api="blas"):
-            return fn(*args, **kwargs)
+        finally:
+            _leave()
 
     return wrapper
