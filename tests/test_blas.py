@@ -25,6 +25,12 @@ def test_overlapping_calls_share_the_limit_and_restore_the_callers_setting():
     seen = {}
 
     @one_blas_thread
+    def in_main():
+        seen["main"] = _blas_threads(threadpoolctl)
+
+    in_main()  # a call in the main thread first (the CLI's, or a test's): it must not keep the other threads out
+
+    @one_blas_thread
     def first():
         first_in.set()
         second_in.wait(10)
@@ -43,5 +49,5 @@ def test_overlapping_calls_share_the_limit_and_restore_the_callers_setting():
     a.join(10)
     first_out.set()
     b.join(10)
-    assert seen["second, after the first left"] == [1] * len(before)
+    assert seen["main"] == seen["second, after the first left"] == [1] * len(before)
     assert _blas_threads(threadpoolctl) == before

@@ -11,6 +11,9 @@ process for the duration of a call only, so the user's own numpy work elsewhere 
 The limit is process-wide, so calls that overlap in several threads (a bake's lookup samples, two bakes) share one:
 the first to enter sets it, the last to leave restores the caller's setting. Each call setting and restoring its
 own would let the first to leave lift the limit under the others, and the last restore the limited value for good.
+threadpoolctl (≥ 3.6, for OpenBLAS's process-wide pool) lets only one thread at a time change the setting, the
+first to set it, until it gives that up; so whichever thread sets or restores the shared limit gives control back
+at once, and the next (maybe another thread) can.
 """
 
 from __future__ import annotations
@@ -35,11 +38,24 @@ def _controller():
     return _CONTROLLER[0]
 
 
+def _give_back_control() -> None:
+    """Let another thread change OpenBLAS's setting after this one has (threadpoolctl ≥ 3.6; only if this thread
+    holds that control)."""
+    try:
+        from threadpoolctl import OpenBLASController
+    except ImportError:
+        return
+    clear = getattr(OpenBLASController, "clear_controlling_thread", None)
+    if clear is not None:
+        clear()
+
+
 def _enter() -> None:
     with _LOCK:
         if _HELD["calls"] == 0:
             ctl = _controller()
             _HELD["limiter"] = None if ctl is None else ctl.limit(limits=1, user_api="blas")
+            _give_back_control()
         _HELD["calls"] += 1
 
 
@@ -48,6 +64,7 @@ def _leave() -> None:
         _HELD["calls"] -= 1
         if _HELD["calls"] == 0 and _HELD["limiter"] is not None:
             _HELD["limiter"].restore_original_limits()
+            _give_back_control()
             _HELD["limiter"] = None
 
 
