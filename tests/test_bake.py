@@ -148,6 +148,38 @@ def test_lookup_error_at_off_sample_points():
     assert err["max_color_error"] < 0.15 and err["max_radius_error"] < 0.15
 
 
+def test_lookup_samples_on_threads_equal_one_by_one():
+    """The lookups' samples run on threads sharing the transport's caches: each map's ratios equal a bake of each
+    sample alone, in order, with the caches cleared (exact to the bake's own run-to-run rounding); progress counts
+    every sample; a cancel set before the start runs none."""
+    import threading
+
+    from multilayer_skin.addon.bake.lookup import _bake_like, build_lookups, map_to_value
+    from multilayer_skin.addon.physics.models import get_model
+
+    params = LIB.get("fitzpatrick_iii").skin
+    base = bake(params, "skin", engine="both")
+    calls = []
+    lookups = build_lookups(params, base, ("melanin", "hemoglobin"), points=3,
+                            progress=lambda done, total: calls.append((done, total)))
+    assert sorted(calls) == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    c0 = np.array([lobe["base_color"] for lobe in base.lobes + base.eevee["lobes"]])
+    for key, lk in lookups.items():
+        for j, x in enumerate((0.0, 1.0)):
+            skin = params.replace(**{key: float(map_to_value(getattr(params, key), x, 2.0, key))})
+            get_model("transport").clear_caches()
+            alone = _bake_like(skin, base)  # the same bake, in this thread
+            c = np.array([lobe["base_color"] for lobe in alone.lobes + alone.eevee["lobes"]])
+            assert lk.color_ratio[2 * j] == pytest.approx(c / c0, rel=1e-9, abs=1e-12), (key, x)
+        assert lk.color_ratio[1] == pytest.approx(np.ones_like(c0), rel=1e-12)  # x = ½: the preset itself
+    stop = threading.Event()
+    stop.set()
+    ran = []
+    with pytest.raises(InputError, match="cancelled"):
+        build_lookups(params, base, ("melanin",), points=3, progress=lambda d, t: ran.append(d), cancel=stop)
+    assert ran == []
+
+
 def test_cli_bake_json():
     res = subprocess.run([sys.executable, "-m", "multilayer_skin", "bake", "--preset", "fitzpatrick_v", "--max-lobes",
                           "1", "--json"], capture_output=True, text=True, timeout=300)

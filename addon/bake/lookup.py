@@ -5,14 +5,26 @@ the preset's melanin divided / multiplied by 2^span); the hemoglobin map does th
 separable: each lobe's Base Color and Radius at (m, h) are the preset's values times ratio curves f_m(m) and
 f_h(h), each sampled by baking the physics at ``points`` map values (same method and lobe count as the preset's
 bake). In Blender the curves become piecewise-linear RGB Curves (``nodes/skin_group.py``).
+
+The samples are independent bakes, so they run on as many threads as there are cores, each sample's own solves
+in its thread (:func:`.transport.solves_in_this_thread`): a sample's Python bookkeeping, which holds the GIL,
+then overlaps another's linear algebra, which does not. fitzpatrick_iii's 8 samples on 2 cores: 1.6 → 1.1 s
+(median of 4 alternating runs on a slow shared host; one thread per sample with its solves split over two
+threads, as before, and two samples at a time with split solves: 1.26 s).
 """
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
+from ..errors import InputError
+from ..physics.transport import solves_in_this_thread
 from ..skin.parameters import PARAMETER_RANGES, SkinParameters
 from ..skin.presets import DEFAULT_ROUGHNESS
 from .bake import BakeResult, bake
@@ -53,16 +65,60 @@ def _values(res: BakeResult) -> tuple[np.ndarray, np.ndarray]:
 def build_lookup(params: SkinParameters, base: BakeResult, key: str, points: int = DEFAULT_POINTS,
                  span: float = DEFAULT_SPAN, **bake_kw) -> Lookup:
     """Sample the bake along one map (melanin or hemoglobin) at ``points`` values."""
+    return build_lookups(params, base, (key,), points, span, **bake_kw)[key]
+
+
+#: Most threads the samples of :func:`build_lookups` run on (one per core up to this).
+MAX_SAMPLE_THREADS = 4
+
+
+def build_lookups(params: SkinParameters, base: BakeResult, keys=("melanin", "hemoglobin"),
+                  points: int = DEFAULT_POINTS, span: float = DEFAULT_SPAN,
+                  progress: Callable[[int, int], None] | None = None, cancel: threading.Event | None = None,
+                  **bake_kw) -> dict[str, Lookup]:
+    """The lookups of several maps ({key: :class:`Lookup`}), every map sampled at ``points`` values; the samples
+    (bakes like ``base``) on up to one thread per core. ``progress(done, total)`` after each sample (from the
+    thread that baked it); ``cancel`` set: no further sample starts, and :class:`.InputError` "cancelled"."""
     c0, r0 = _values(base)
     xs = np.linspace(0.0, 1.0, points)
-    cr, rr = [], []
-    for x in xs:
-        value = float(map_to_value(getattr(params, key), x, span, key))
-        same = value == getattr(params, key)  # the preset itself (x = ½): its own bake, ratio 1
-        c, r = (c0, r0) if same else _values(_bake_like(params.replace(**{key: value}), base, **bake_kw))
-        cr.append(np.divide(c, c0, out=np.ones_like(c), where=c0 > 0))
-        rr.append(np.divide(r, r0, out=np.ones_like(r), where=r0 > 0))
-    return Lookup(key, xs, np.array(cr), np.array(rr), span)
+    samples = {}  # (key, map value): the skin there; the preset itself (x = ½) is its own bake, ratio 1
+    for key in keys:
+        for x in xs:
+            value = float(map_to_value(getattr(params, key), x, span, key))
+            if value != getattr(params, key):
+                samples[(key, float(x))] = params.replace(**{key: value})
+    values, lock = {}, threading.Lock()
+
+    def sample(item) -> None:
+        where, skin = item
+        if cancel is not None and cancel.is_set():
+            raise InputError("cancelled", where="bake")
+        with solves_in_this_thread():
+            result = _values(_bake_like(skin, base, **bake_kw))
+        with lock:
+            values[where] = result
+            done = len(values)
+        if progress is not None:
+            progress(done, len(samples))
+
+    threads = max(1, min(MAX_SAMPLE_THREADS, os.cpu_count() or 1, len(samples)))
+    with ThreadPoolExecutor(threads, thread_name_prefix="multilayer-skin-lookup") as pool:
+        futures = [pool.submit(sample, item) for item in samples.items()]
+        wait(futures, return_when=FIRST_EXCEPTION)
+        for f in futures:  # on an error the samples not yet started are dropped
+            f.cancel()
+        for f in futures:
+            if f.done() and not f.cancelled() and f.exception() is not None:
+                raise f.exception()
+    out = {}
+    for key in keys:
+        cr, rr = [], []
+        for x in xs:
+            c, r = values.get((key, float(x)), (c0, r0))
+            cr.append(np.divide(c, c0, out=np.ones_like(c), where=c0 > 0))
+            rr.append(np.divide(r, r0, out=np.ones_like(r), where=r0 > 0))
+        out[key] = Lookup(key, xs, np.array(cr), np.array(rr), span)
+    return out
 
 
 def _bake_like(params: SkinParameters, base: BakeResult, **bake_kw) -> BakeResult:

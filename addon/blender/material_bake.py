@@ -116,7 +116,7 @@ def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
     """The physics of a bake: fit, then the melanin and hemoglobin lookups (pure Python, no bpy; any thread).
     ``progress(fraction)`` is called between steps; ``cancel`` (a threading.Event) stops between them."""
     from ..bake.bake import bake
-    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
+    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookups
     from ..errors import InputError
     from ..skin.spectral_profile import ColourSettings
 
@@ -127,15 +127,15 @@ def compute_bake(inp: BakeInputs, progress=None, cancel=None) -> BakeOutput:
                engine=inp.engine, **kw)
     lk_json = None
     if inp.lookups:
-        lk_json = {}
-        for i, key in enumerate(("melanin", "hemoglobin")):
-            if cancel is not None and cancel.is_set():
-                raise InputError("cancelled", where="bake")
-            if progress:
-                progress(0.3 + 0.35 * i)
-            lk = build_lookup(inp.source, res, key, DEFAULT_POINTS, DEFAULT_SPAN, **kw)
-            lk_json[key] = {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
-                            "radius_ratio": lk.radius_ratio.tolist()}
+        if cancel is not None and cancel.is_set():
+            raise InputError("cancelled", where="bake")
+        if progress:
+            progress(0.3)
+        lookups = build_lookups(inp.source, res, ("melanin", "hemoglobin"), DEFAULT_POINTS, DEFAULT_SPAN,
+                                progress=(lambda done, total: progress(0.3 + 0.7 * done / total)) if progress
+                                else None, cancel=cancel, **kw)
+        lk_json = {key: {"x": lk.x.tolist(), "color_ratio": lk.color_ratio.tolist(),
+                         "radius_ratio": lk.radius_ratio.tolist()} for key, lk in lookups.items()}
     return BakeOutput(res, lk_json)
 
 

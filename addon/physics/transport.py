@@ -51,6 +51,7 @@ import math
 import os
 import threading
 from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -722,7 +723,7 @@ def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi:
     todo = [i for i, f in enumerate(found) if f is None]
     if todo:
         sizes = np.array([len(requests[i][1]) for i in todo])
-        workers = min(MAX_WORKERS, os.cpu_count() or 1, len(todo))
+        workers = _workers(len(todo))
         cuts = np.searchsorted(np.cumsum(sizes), np.arange(1, workers) * sizes.sum() / workers)
         groups = [g for g in np.split(np.array(todo), cuts) if g.size]
 
@@ -924,10 +925,32 @@ def max_anisotropy(stack: Stack) -> float:
 MAX_WORKERS = 4
 
 
+_IN_THIS_THREAD = threading.local()
+
+
+@contextmanager
+def solves_in_this_thread():
+    """Within it, this thread's solves run in the thread itself (:func:`in_parallel`, one batch in
+    :func:`_channels`): for callers that already keep the cores busy with work of their own, such as a bake's lookup
+    samples on as many threads as cores (:func:`.lookup.build_lookups`)."""
+    before = getattr(_IN_THIS_THREAD, "on", False)
+    _IN_THIS_THREAD.on = True
+    try:
+        yield
+    finally:
+        _IN_THIS_THREAD.on = before
+
+
+def _workers(items: int) -> int:
+    """Threads for ``items`` pieces of work: one per core up to :data:`MAX_WORKERS`, one within
+    :func:`solves_in_this_thread`."""
+    return 1 if getattr(_IN_THIS_THREAD, "on", False) else min(MAX_WORKERS, os.cpu_count() or 1, items)
+
+
 def in_parallel(fn, items) -> list:
     """[fn(x) for x in items], on up to :data:`MAX_WORKERS` threads (one per core), in order."""
     items = list(items)
-    workers = min(MAX_WORKERS, os.cpu_count() or 1, len(items))
+    workers = _workers(len(items))
     if workers <= 1:
         return [fn(x) for x in items]
     from concurrent.futures import ThreadPoolExecutor

@@ -117,7 +117,7 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     ``beyond_separate_profile_ms``, less a separate cold profile's), and the melanin × hemoglobin lookups. Cold: caches cleared and every call an epidermis 1 nm thicker than the
     last."""
     from ..bake.bake import bake
-    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookup
+    from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookups
     from ..physics.models import BEST_MODEL
     from ..skin.presets import DEFAULT_ROUGHNESS
     from ..skin.spectral_profile import skin_profile
@@ -176,8 +176,7 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     p = fresh()
     res = bake(p, "skin", engine="both")
     t0 = time.perf_counter()
-    for key in ("melanin", "hemoglobin"):
-        build_lookup(p, res, key, DEFAULT_POINTS, DEFAULT_SPAN)
+    build_lookups(p, res, ("melanin", "hemoglobin"), DEFAULT_POINTS, DEFAULT_SPAN)
     lookups = (time.perf_counter() - t0) * 1e3
     rows.append({"method": "bake lookups", "setting": f"melanin × hemoglobin, {DEFAULT_POINTS} points each, once",
                  "time_ms": lookups, "error_vs_converged": None, "error_vs_mc": None})
