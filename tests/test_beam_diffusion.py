@@ -250,6 +250,37 @@ def test_totals_only_energy_guard_is_a_warning():
 
 
 @pytest.mark.parametrize("case", [
+    (0.5, 40.0, 0.8, 1.4, 0.1, 0.5 + 40.0 * (1 - 0.8**8), 0.4),  # a skin epidermis, δ-M σt*, the skin's face
+    (2.0, 8.0, 0.9, 1.4, 0.02, None, 0.8),  # thin (τ 0.2), very rough
+    (0.01, 30.0, 0.0, 1.33, 2.0, None, 0.2),  # thick (τ 60), isotropic, water's index
+    (1.0, 9.0, -0.3, 1.0, 0.0002, None, 0.4),  # τ 2e-3, back-scattering, η = 1 (no kink)
+    (0.3, 3.0, 0.5, 0.8, 0.5, None, 0.4),  # η < 1
+])
+def test_dimensionless_rows_equal_integrating_at_each_node(case, monkeypatch):
+    """Under a rough face the table of a finite layer comes from rows of ln(X F(X; τ)) in the dimensionless
+    X = σt r, τ = σt d (R_ss = σs σt F): against the same table integrated at each of its nodes (the rows' range
+    emptied: the second method), at 1500 radii out to 60 mean free paths, within 1e-4 wherever R_ss is above 1e-9 of
+    its largest value (measured ≤ 3.5e-5 over 150 random layers: g −0.3…0.95, η 0.8…1.55, roughness 0.05…0.8,
+    τ 10⁻³…10²), and never negative."""
+    sa, ss, g, eta, d, st, rough = case
+    sigma_t = sa + ss if st is None else st
+    assert bd.SS_TAU_RANGE[0] <= sigma_t * d <= bd.SS_TAU_RANGE[1]
+    r = np.geomspace(1e-7 / sigma_t, 60.0 / sigma_t, 1500)
+    read, from_rows = [], bd._dimensionless_ln_xf
+    monkeypatch.setattr(bd, "_dimensionless_ln_xf", lambda *a: read.append(from_rows(*a)) or read[-1])
+    bd._single_scattering_table.cache_clear()
+    rows = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
+    assert len(read) == 1 and read[0] is not None  # the table came from the rows
+    monkeypatch.setattr(bd, "SS_TAU_RANGE", (1e30, 1e31))
+    bd._single_scattering_table.cache_clear()
+    direct = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
+    bd._single_scattering_table.cache_clear()
+    keep = direct > 1e-9 * direct.max()
+    assert keep.sum() > 500 and np.all(rows >= 0.0)
+    assert np.max(np.abs(rows[keep] / direct[keep] - 1.0)) < 1e-4
+
+
+@pytest.mark.parametrize("case", [
     (0.5, 40.0, 0.8, 1.4, 0.1, 0.5 + 40.0 * (1 - 0.8**8), 0.4),  # a skin epidermis, δ-M σt*, rough face
     (0.05, 20.0, 0.8, 1.4, math.inf, None, 0.4),  # a dermis half-space under a rough face
     (0.05, 20.0, 0.0, 1.4, math.inf, None, 0.0),  # smooth face, thick: interpolated

@@ -57,7 +57,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
-from .lagrange import UniformRuns, evaluate_runs
+from .lagrange import UniformRuns, cubic_weights, evaluate_runs
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -350,8 +350,8 @@ def layered_spectra_beam(stack, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                      r_mm: np.ndarray, n: int = 48, sigma_t: float | None = None, roughness: float = 0.0
-                      ) -> np.ndarray:
+                      r_mm: np.ndarray, n: int = 48, sigma_t: float | None = None, roughness: float = 0.0,
+                      reach: float = 60.0) -> np.ndarray:
     """Exact once-scattered exitance R_ss(r) (1/mm²) of the top layer, per unit entering flux (0 at r ≤ 0).
 
     The beam enters at normal incidence, scatters once at depth t ≤ d
@@ -369,14 +369,14 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     ``sigma_t`` replaces the attenuation σa + σs (the δ-M-scaled σt* of the transport model's TMS correction,
     Nakajima & Tanaka 1988); the source stays σs·p. ``roughness`` > 0: a rough (GGX) top face, whose internal
     reflectance (:func:`.fresnel.rough_exit_reflectance`) lets part of the light above t_c out too: the depths
-    0…t_c get ``n`` nodes of their own.
+    0…t_c get ``n`` nodes of their own. 0 from ``reach`` mean free paths out (every path below e^{−reach}).
     """
     r_all = np.asarray(r_mm, dtype=float)
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     out = np.zeros(r_all.size)
     if st <= 0 or sigma_s <= 0:
         return out
-    near = (r_all * st < 60.0) & (r_all > 0)  # beyond 60 mean free paths every path is < e^{−60}
+    near = (r_all * st < reach) & (r_all > 0)  # beyond 60 mean free paths every path is < e^{−60}
     r = r_all[near][:, None]
     x_r = st * r  # the entry distance in mean free paths
     s_c = math.asinh(math.sqrt(max(eta * eta - 1.0, 0.0)))  # t_c = r sinh s_c
@@ -448,12 +448,78 @@ def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: floa
         n = max(3, int(math.ceil((b - a) / math.log(10.0) * per_decade)))  # intervals (a cubic needs 4 nodes)
         runs.append((a, (b - a) / n, n + 1))
     x = np.concatenate([a + h * np.arange(m) for a, h, m in runs])
-    f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, np.exp(x), sigma_t=sigma_t, roughness=roughness)
-    if np.any(f <= 0.0):
-        return None
-    ln_rf = np.log(np.exp(x) * f)
+    ln_rf = None
+    if roughness > 0.0 and sigma_s > 0.0 and SS_TAU_RANGE[0] <= st * thickness_mm <= SS_TAU_RANGE[1]:
+        ln_rf = _dimensionless_ln_xf(g, eta, roughness, x - math.log(thickness_mm), math.log(st * thickness_mm))
+        if ln_rf is not None:
+            ln_rf = ln_rf + math.log(sigma_s)
+    if ln_rf is None:
+        f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, np.exp(x), sigma_t=sigma_t,
+                              roughness=roughness)
+        if np.any(f <= 0.0):
+            return None
+        ln_rf = np.log(np.exp(x) * f)
     starts = np.cumsum([0] + [m for _, _, m in runs])
     return UniformRuns([(a, h, ln_rf[i:i + m]) for (a, h, m), i in zip(runs, starts)])
+
+
+#: A finite layer's once-scattered light depends on r and d only through X = σt r and τ = σt d (σt the
+#: attenuation): R_ss = σs σt F(X; τ; g, η, roughness), so ln(r R_ss) = ln σs + ln(X F). Under a rough face, with
+#: τ in SS_TAU_RANGE, :func:`_single_scattering_table` reads ln(X F) from rows of a table in u = ln(r/d) = ln X − ln τ
+#: (the face's kink, r = d/√(η² − 1), at a fixed u) at SS_TAU_PER_DECADE values of ln τ per decade, cubic in both,
+#: instead of integrating at each of its nodes. The rows do not depend on the skin (only on g, η and roughness) and
+#: are made on first use (:func:`_dimensionless_row`, one integral per node, like one layer's table) and kept for the
+#: process, like the half-space table. Above τ = 100 the bottom is beyond every path the integral counts.
+SS_TAU_RANGE = (1e-3, 100.0)
+SS_TAU_PER_DECADE = 16
+#: The rows' u-lattice: from 10⁻⁶ mean free paths at the largest τ to 60 at the smallest, SS_PER_DECADE per decade,
+#: each row integrated where X lies in SS_ROW_REACH (NaN elsewhere; no query's stencil reaches there).
+_U_RANGE = (math.log(SS_TABLE_RANGE[0] / SS_TAU_RANGE[1]) - 0.3, math.log(SS_TABLE_RANGE[1] / SS_TAU_RANGE[0]) + 0.3)
+SS_ROW_REACH = (1e-7, 150.0)
+
+
+@lru_cache(maxsize=64)
+def _u_runs(eta: float) -> tuple[tuple[float, float, int], ...]:
+    """The rows' runs (u₀, h, nodes) uniform in u, one ending and the next starting at the kink u_c = −ln√(η² − 1)."""
+    lo, hi = _U_RANGE
+    ends = [lo, hi]
+    if eta > 1.0:
+        u_c = -0.5 * math.log(eta * eta - 1.0)
+        if lo < u_c < hi:
+            ends = [lo, u_c, hi]
+    runs = []
+    for a, b in zip(ends[:-1], ends[1:]):
+        n = max(3, int(math.ceil((b - a) / math.log(10.0) * SS_PER_DECADE)))
+        runs.append((a, (b - a) / n, n + 1))
+    return tuple(runs)
+
+
+@lru_cache(maxsize=2048)
+def _dimensionless_row(g: float, eta: float, roughness: float, j: int) -> UniformRuns:
+    """ln(X F(X; τ_j)) + X on :func:`_u_runs` at ln τ_j = ln SS_TAU_RANGE[0] + j ln 10 / SS_TAU_PER_DECADE (NaN where X
+    is outside :data:`SS_ROW_REACH`): :func:`single_scattering` of a layer with σs = σt = 1 and d = τ_j."""
+    tau = SS_TAU_RANGE[0] * 10.0 ** (j / SS_TAU_PER_DECADE)
+    runs = _u_runs(eta)
+    u = np.concatenate([a + h * np.arange(m) for a, h, m in runs])
+    X = tau * np.exp(u)
+    values = np.full(u.size, np.nan)
+    band = (X >= SS_ROW_REACH[0]) & (X <= SS_ROW_REACH[1])
+    f = single_scattering(0.0, 1.0, g, eta, tau, X[band], sigma_t=1.0, roughness=roughness, reach=SS_ROW_REACH[1])
+    with np.errstate(divide="ignore"):  # + X: the attenuation of the shortest way out, e^{−X}, kept out of the cubics
+        values[band] = np.where(f > 0.0, np.log(X[band] * np.where(f > 0.0, f, 1.0)) + X[band], np.nan)
+    starts = np.cumsum([0] + [m for _, _, m in runs])
+    return UniformRuns([(a, h, values[i:i + m]) for (a, h, m), i in zip(runs, starts)])
+
+
+def _dimensionless_ln_xf(g: float, eta: float, roughness: float, u: np.ndarray, v: float) -> np.ndarray | None:
+    """ln(X F) at u = ln(r/d) and v = ln τ from the four rows around v (cubic in ln τ, :func:`_dimensionless_row`);
+    None where a stencil meets a node the rows leave out."""
+    pos = (v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0)
+    last = int(round(math.log10(SS_TAU_RANGE[1] / SS_TAU_RANGE[0]) * SS_TAU_PER_DECADE))
+    j = min(max(int(math.floor(pos)), 1), last - 2)
+    rows = [_dimensionless_row(g, eta, roughness, k) for k in range(j - 1, j + 3)]
+    out = UniformRuns.blend(rows, cubic_weights(np.array(pos - j)))(u) - np.exp(u + v)
+    return None if not np.all(np.isfinite(out)) else out
 
 
 def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,

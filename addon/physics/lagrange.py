@@ -29,6 +29,16 @@ class UniformRuns:
         self.values = np.concatenate([v for _, _, v in runs])
         self.ends = self.x0 + self.h * (self.n - 1)
 
+    @classmethod
+    def blend(cls, tables: list["UniformRuns"], weights: np.ndarray) -> "UniformRuns":
+        """The table Σ wₖ tablesₖ of tables on the same runs (interpolation across a family of tables: the cubic of
+        each point is linear in the values, so blending the values first gives the blend of the cubics)."""
+        out = cls.__new__(cls)
+        first = tables[0]
+        out.x0, out.h, out.n, out.offset, out.ends = first.x0, first.h, first.n, first.offset, first.ends
+        out.values = np.asarray(weights, dtype=float) @ np.stack([t.values for t in tables])
+        return out
+
     @property
     def start(self) -> float:
         return float(self.x0[0])
