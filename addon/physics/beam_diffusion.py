@@ -548,12 +548,12 @@ def single_scattering_fast_layers(layers: list[tuple], r_mm: np.ndarray) -> np.n
             out[i] = single_scattering(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
     if live:
         x = np.log(np.where(r > 0, r, 1.0))
-        ln_rf = evaluate_runs([tables[i] for i in live], x)
-        for row, i in zip(ln_rf, live):
-            t = tables[i]
-            inside = (r > 0) & (r <= math.exp(t.end))
-            # R_ss ∝ 1/r inside the first node: r R_ss constant there
-            out[i, inside] = np.exp(np.where(x < t.start, t.values[0], row)[inside] - x[inside])
+        tabs = [tables[i] for i in live]
+        ln_rf = evaluate_runs(tabs, x)
+        start, first = (np.array([[v] for v in vals]) for vals in zip(*((t.start, t.values[0]) for t in tabs)))
+        inside = (r > 0) & (r <= np.exp(np.array([[t.end] for t in tabs])))
+        # R_ss ∝ 1/r inside the first node: r R_ss constant there
+        out[live] = np.where(inside, np.exp(np.where(x < start, first, ln_rf) - x), 0.0)
     return out
 
 

@@ -183,9 +183,14 @@ def critical_cosine(eta: float) -> float:
     return math.sqrt(1.0 - 1.0 / (eta * eta)) if eta > 1.0 else 0.0
 
 
+def peak_fraction(g: float, order: int) -> float:
+    """f = g^{order+1}: the forward peak δ-M keeps in the beam."""
+    return g ** (order + 1) if g != 0.0 else 0.0
+
+
 def delta_m(g: float, order: int) -> tuple[float, np.ndarray]:
     """(f, χ_l for l ≤ order): δ-M truncation of Henyey–Greenstein, χ_l = (g^l − f)/(1 − f), f = g^{order+1}."""
-    f = g ** (order + 1) if g != 0.0 else 0.0
+    f = peak_fraction(g, order)
     ls = np.arange(order + 1)
     return f, (g**ls - f) / (1.0 - f)
 
@@ -589,7 +594,7 @@ def _delta_m_media(layer: Layer, order: int) -> tuple[np.ndarray, np.ndarray, np
     """(σt*, σs*, g, fσs) per channel of a layer under δ-M at that order: f = g^{order+1} of the scattering is a
     forward peak that stays in the beam (:meth:`.Layer.scattering`'s σs and g; σs′ only: g = 0)."""
     sa, ss, g = (np.array(x) for x in zip(*(layer.scattering(c) for c in range(layer.sigma_a.size))))
-    f = np.array([delta_m(float(x), order)[0] for x in g])
+    f = np.array([peak_fraction(float(x), order) for x in g])
     ss_m = ss * (1.0 - f)
     return sa + ss_m, ss_m, g, f * ss
 
@@ -1041,7 +1046,7 @@ def _top_single_scattering(stack: Stack, c: int, order: int) -> tuple[float, ...
     """Arguments of :func:`.beam_diffusion.single_scattering` for the TMS term of channel c at that δ-M order."""
     top = stack.layers[0]
     sa, sigma_s, g = top.scattering(c)
-    f, _ = delta_m(g, order)
+    f = peak_fraction(g, order)
     return sa, sigma_s, g, stack.boundary_etas(0)[0], float(top.thickness_mm), sa + (1.0 - f) * sigma_s, \
         stack.roughness
 
