@@ -433,6 +433,28 @@ def test_worker_threads_change_nothing(monkeypatch):
         assert np.allclose(a, b, rtol=1e-13, atol=1e-15)
 
 
+def test_solves_in_this_thread_keep_the_work_in_the_calling_thread(monkeypatch):
+    """Inside ``solves_in_this_thread`` every piece of :func:`in_parallel` runs in the caller (a lookup sample on
+    its own thread, the pool already one thread per core); outside it the pieces go to worker threads when there
+    are several cores; and the switch is this thread's only and undone on leaving."""
+    import threading
+
+    monkeypatch.setattr(tr.os, "cpu_count", lambda: 2)
+    me = threading.current_thread()
+
+    def where(_):
+        return threading.current_thread()
+
+    with tr.solves_in_this_thread():
+        assert set(tr.in_parallel(where, range(4))) == {me}
+        other = []
+        t = threading.Thread(target=lambda: other.extend(tr.in_parallel(where, range(4))))
+        t.start()
+        t.join(10)
+        assert t not in other  # another thread is not switched: its pieces went to workers
+    assert me not in tr.in_parallel(where, range(4))
+
+
 def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):
     """Doubling the melanin changes the epidermis only: the dermis's operators are reused at the frequencies both
     stacks share (a fixed frequency lattice), and the result is the cold solve's."""
