@@ -8,9 +8,10 @@ bake). In Blender the curves become piecewise-linear RGB Curves (``nodes/skin_gr
 
 The samples are independent bakes, so they run on as many threads as there are cores, each sample's own solves
 in its thread (:func:`.transport.solves_in_this_thread`): a sample's Python bookkeeping, which holds the GIL,
-then overlaps another's linear algebra, which does not. fitzpatrick_iii's 8 samples on 2 cores: 1.6 → 1.1 s
-(median of 4 alternating runs on a slow shared host; one thread per sample with its solves split over two
-threads, as before, and two samples at a time with split solves: 1.26 s).
+then overlaps another's linear algebra, which does not. fitzpatrick_iii's 8 samples on 2 cores, in one process
+on a slow shared host: one sample at a time with its solves split over two threads (as before) 1.6 s, two
+samples at a time with split solves 1.26 s, two at a time each in its own thread 1.1 s; against the previous
+code in fresh processes 9–27 % less (README, Speed against error).
 """
 
 from __future__ import annotations

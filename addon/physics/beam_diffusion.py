@@ -376,7 +376,7 @@ def single_scattering(sigma_a: float, sigma_s: float, g: float, eta: float, thic
     out = np.zeros(r_all.size)
     if st <= 0 or sigma_s <= 0:
         return out
-    near = (r_all * st < reach) & (r_all > 0)  # beyond 60 mean free paths every path is < e^{−60}
+    near = (r_all * st < reach) & (r_all > 0)  # beyond ``reach`` mean free paths every path is < e^{−reach}
     r = r_all[near][:, None]
     x_r = st * r  # the entry distance in mean free paths
     s_c = math.asinh(math.sqrt(max(eta * eta - 1.0, 0.0)))  # t_c = r sinh s_c
@@ -550,7 +550,8 @@ def single_scattering_fast_layers(layers: list[tuple], r_mm: np.ndarray) -> np.n
         x = np.log(np.where(r > 0, r, 1.0))
         tabs = [tables[i] for i in live]
         ln_rf = evaluate_runs(tabs, x)
-        start, first = (np.array([[v] for v in vals]) for vals in zip(*((t.start, t.values[0]) for t in tabs)))
+        start = np.array([[t.start] for t in tabs])
+        first = np.array([[t.values[0]] for t in tabs])
         inside = (r > 0) & (r <= np.exp(np.array([[t.end] for t in tabs])))
         # R_ss ∝ 1/r inside the first node: r R_ss constant there
         out[live] = np.where(inside, np.exp(np.where(x < start, first, ln_rf) - x), 0.0)
