@@ -57,7 +57,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
-from .lagrange import UniformRuns, cubic_weights, evaluate_runs
+from .lagrange import UniformRuns, cubic_weights, evaluate_runs, run_nodes, uniform_runs
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -442,12 +442,8 @@ def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: floa
     if roughness <= 0.0 and cut < math.exp(hi):
         return None
     ends = sorted({lo, mid, hi} | ({math.log(cut)} if lo < math.log(cut) < hi else set()))
-    runs = []
-    for a, b in zip(ends[:-1], ends[1:]):
-        per_decade = SS_NEAR_PER_DECADE if b <= mid else SS_PER_DECADE
-        n = max(3, int(math.ceil((b - a) / math.log(10.0) * per_decade)))  # intervals (a cubic needs 4 nodes)
-        runs.append((a, (b - a) / n, n + 1))
-    x = np.concatenate([a + h * np.arange(m) for a, h, m in runs])
+    runs = uniform_runs(ends, [SS_NEAR_PER_DECADE if b <= mid else SS_PER_DECADE for b in ends[1:]])
+    x = run_nodes(runs)
     ln_rf = None
     if roughness > 0.0 and sigma_s > 0.0 and SS_TAU_RANGE[0] <= st * thickness_mm <= SS_TAU_RANGE[1]:
         ln_rf = _dimensionless_ln_xf(g, eta, roughness, x - math.log(thickness_mm), math.log(st * thickness_mm))
@@ -459,8 +455,7 @@ def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: floa
         if np.any(f <= 0.0):
             return None
         ln_rf = np.log(np.exp(x) * f)
-    starts = np.cumsum([0] + [m for _, _, m in runs])
-    return UniformRuns([(a, h, ln_rf[i:i + m]) for (a, h, m), i in zip(runs, starts)])
+    return UniformRuns.on(runs, ln_rf)
 
 
 #: A finite layer's once-scattered light depends on r and d only through X = σt r and τ = σt d (σt the
@@ -487,11 +482,7 @@ def _u_runs(eta: float) -> tuple[tuple[float, float, int], ...]:
         u_c = -0.5 * math.log(eta * eta - 1.0)
         if lo < u_c < hi:
             ends = [lo, u_c, hi]
-    runs = []
-    for a, b in zip(ends[:-1], ends[1:]):
-        n = max(3, int(math.ceil((b - a) / math.log(10.0) * SS_PER_DECADE)))
-        runs.append((a, (b - a) / n, n + 1))
-    return tuple(runs)
+    return uniform_runs(ends, [SS_PER_DECADE] * (len(ends) - 1))
 
 
 @lru_cache(maxsize=2048)
@@ -500,15 +491,14 @@ def _dimensionless_row(g: float, eta: float, roughness: float, j: int) -> Unifor
     is outside :data:`SS_ROW_REACH`): :func:`single_scattering` of a layer with σs = σt = 1 and d = τ_j."""
     tau = SS_TAU_RANGE[0] * 10.0 ** (j / SS_TAU_PER_DECADE)
     runs = _u_runs(eta)
-    u = np.concatenate([a + h * np.arange(m) for a, h, m in runs])
+    u = run_nodes(runs)
     X = tau * np.exp(u)
     values = np.full(u.size, np.nan)
     band = (X >= SS_ROW_REACH[0]) & (X <= SS_ROW_REACH[1])
     f = single_scattering(0.0, 1.0, g, eta, tau, X[band], sigma_t=1.0, roughness=roughness, reach=SS_ROW_REACH[1])
     with np.errstate(divide="ignore"):  # + X: the attenuation of the shortest way out, e^{−X}, kept out of the cubics
         values[band] = np.where(f > 0.0, np.log(X[band] * np.where(f > 0.0, f, 1.0)) + X[band], np.nan)
-    starts = np.cumsum([0] + [m for _, _, m in runs])
-    return UniformRuns([(a, h, values[i:i + m]) for (a, h, m), i in zip(runs, starts)])
+    return UniformRuns.on(runs, values)
 
 
 def _dimensionless_ln_xf(g: float, eta: float, roughness: float, u: np.ndarray, v: float) -> np.ndarray | None:

@@ -6,6 +6,8 @@ stencil stays inside the run (one-sided), so a kink between two runs is never sm
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -14,6 +16,21 @@ def cubic_weights(t: np.ndarray) -> np.ndarray:
     outside it, the same cubic extrapolated, for one-sided stencils)."""
     return np.stack([-t * (t - 1) * (t - 2) / 6, (t + 1) * (t - 1) * (t - 2) / 2,
                      -(t + 1) * t * (t - 2) / 2, (t + 1) * t * (t - 1) / 6], axis=-1)
+
+
+def uniform_runs(ends: list[float], per_decade: list[float]) -> tuple[tuple[float, float, int], ...]:
+    """Runs (x₀, h, nodes) uniform in x (a natural log) between consecutive ``ends``, the i-th with
+    ⌈span · per_decade[i] / ln 10⌉ intervals, at least 3 (a cubic needs 4 nodes)."""
+    runs = []
+    for a, b, density in zip(ends[:-1], ends[1:], per_decade):
+        n = max(3, int(math.ceil((b - a) / math.log(10.0) * density)))
+        runs.append((a, (b - a) / n, n + 1))
+    return tuple(runs)
+
+
+def run_nodes(runs) -> np.ndarray:
+    """Every node of ``runs`` in order (a run's last node and the next one's first both appear)."""
+    return np.concatenate([a + h * np.arange(m) for a, h, m in runs])
 
 
 class UniformRuns:
@@ -28,6 +45,12 @@ class UniformRuns:
         self.offset = np.cumsum(np.concatenate([[0], self.n[:-1]]))
         self.values = np.concatenate([v for _, _, v in runs])
         self.ends = self.x0 + self.h * (self.n - 1)
+
+    @classmethod
+    def on(cls, runs, values: np.ndarray) -> "UniformRuns":
+        """The table of ``values`` at :func:`run_nodes` of ``runs``."""
+        starts = np.cumsum([0] + [m for _, _, m in runs])
+        return cls([(a, h, values[i:i + m]) for (a, h, m), i in zip(runs, starts)])
 
     @classmethod
     def blend(cls, tables: list["UniformRuns"], weights: np.ndarray) -> "UniformRuns":
