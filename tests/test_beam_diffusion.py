@@ -101,6 +101,23 @@ def test_single_scattering_total_is_the_surface_integral_of_the_profile(case):
     assert bd.single_scattering_total(sa, ss, g, eta, d, st, rough) == pytest.approx(surface, rel=2e-4)
 
 
+def test_single_scattering_totals_together_equal_each_alone():
+    """The batched totals (one vectorised pass per face) against each layer integrated alone with a cleared memo:
+    smooth, rough and index-matched faces mixed, half-spaces, a layer that does not scatter, repeats. The values
+    themselves are held to the surface integral above."""
+    layers = [(0.5, 30.0, 0.8, 1.4, 0.1, None, 0.0), (0.5, 30.0, 0.8, 1.4, 0.1, 25.0, 0.4),
+              (0.05, 10.0, 0.0, 1.4, math.inf), (1.0, 5.0, 0.9, 1.33, 0.02, None, 0.2), (0.3, 0.0, 0.5, 1.4, 0.2),
+              (0.3, 20.0, -0.3, 1.0, 0.2, None, 0.0), (0.3, 20.0, 0.5, 0.8, 0.2), (0.5, 30.0, 0.8, 1.4, 0.1)]
+    bd.clear_single_scattering_totals()
+    together = bd.single_scattering_totals(layers)
+    alone = []
+    for layer in layers:
+        bd.clear_single_scattering_totals()
+        alone.append(bd.single_scattering_total(*layer))
+    assert together[4] == 0.0 and together[0] == together[-1] and np.all(together[[0, 1, 2, 3, 5, 6]] > 0)
+    assert np.allclose(together, alone, rtol=1e-13, atol=0)
+
+
 
 @pytest.mark.parametrize("case", [(0.1, 20.0, 0.0, 1.4, 0.1), (0.1, 20.0, 0.8, 1.4, math.inf),
                                   (2.0, 10.0, 0.9, 1.33, 0.02), (0.3, 20.0, 0.5, 1.0, 0.2), (0.3, 20.0, -0.3, 0.8, 0.2)])

@@ -51,6 +51,8 @@ References
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from functools import lru_cache
 
 import numpy as np
@@ -559,7 +561,6 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
 SS_TOTAL_NODES = 32
 
 
-@lru_cache(maxsize=4096)
 def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
                             sigma_t: float | None = None, roughness: float = 0.0) -> float:
     """∫ R_ss(r) 2πr dr (dimensionless): the once-scattered light of :func:`single_scattering` integrated over the
@@ -572,21 +573,57 @@ def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float
     the Fresnel factor at the critical cosine μ_c; a rough face also lets light out below μ_c (its own interval).
     Exact where the surface integral it replaces stopped at 10⁻⁶ and 60 mean free paths (against it: within
     1e-4 on skin layers, 2e-3 for a film 10⁻³ mean free paths thick whose grazing light leaves beyond 60)."""
-    st = sigma_a + sigma_s if sigma_t is None else sigma_t
-    if st <= 0 or sigma_s <= 0:
-        return 0.0
-    mu_c = math.sqrt(1.0 - 1.0 / (eta * eta)) if eta > 1.0 else 0.0
+    return float(single_scattering_totals([(sigma_a, sigma_s, g, eta, thickness_mm, sigma_t, roughness)])[0])
+
+
+#: Results of :func:`single_scattering_totals` by their layer (the most recent SS_TOTALS_KEPT).
+SS_TOTALS_KEPT = 4096
+_SS_TOTALS: OrderedDict = OrderedDict()
+_SS_TOTALS_LOCK = threading.Lock()
+
+
+def single_scattering_totals(layers: list[tuple]) -> np.ndarray:
+    """:func:`single_scattering_total` of several layers (L,), each of ``layers`` its arguments (σa, σs, g, η, d[,
+    σt or None[, roughness]]); remembered per layer. The missing ones are integrated together, one vectorised pass
+    per face (η, roughness), so a profile's channels cost one evaluation's overhead, not one each."""
+    keys = []
+    for args in layers:
+        sa, ss, g, eta, d, *rest = (float(x) if x is not None else None for x in args)
+        st = rest[0] if rest and rest[0] is not None else sa + ss
+        keys.append((sa, ss, g, eta, d, st, rest[1] if len(rest) > 1 else 0.0))
+    with _SS_TOTALS_LOCK:
+        found = {key: _SS_TOTALS[key] for key in keys if key in _SS_TOTALS}
+    faces: dict = {}
+    for key in dict.fromkeys(k for k in keys if k not in found):
+        faces.setdefault((key[3], key[6]), []).append(key)
     x, w = _gauss_legendre(SS_TOTAL_NODES)
     u, wu = 0.5 * (x + 1.0), 0.5 * w
-    intervals = [(mu_c + (1.0 - mu_c) * u * u, 2.0 * (1.0 - mu_c) * u * wu)]
-    if roughness > 0.0 and mu_c > 0.0:
-        intervals.append((mu_c * u, mu_c * wu))
-    total = 0.0
-    for mu, w_mu in intervals:
-        out = 1.0 - (rough_exit_reflectance(mu, eta, roughness) if roughness > 0 else fresnel_unpolarised(mu, eta))
-        denom = 1.0 + g * g + 2.0 * g * mu  # scattering angle between the beam (down) and the way out: cos = −μ
-        phase = (1.0 - g * g) / (4.0 * np.pi * denom * np.sqrt(denom))
-        a = st * (1.0 + 1.0 / mu)
-        depth = -np.expm1(-a * thickness_mm) / a if math.isfinite(thickness_mm) else 1.0 / a
-        total += float(np.sum(2.0 * np.pi * sigma_s * phase * out * depth * w_mu))
-    return total
+    for (eta, roughness), members in faces.items():
+        _, ss, g, _, d, st, _ = (np.array(v)[:, None] for v in zip(*members))
+        mu_c = math.sqrt(1.0 - 1.0 / (eta * eta)) if eta > 1.0 else 0.0
+        intervals = [(mu_c + (1.0 - mu_c) * u * u, 2.0 * (1.0 - mu_c) * u * wu)]
+        if roughness > 0.0 and mu_c > 0.0:
+            intervals.append((mu_c * u, mu_c * wu))
+        live = (st > 0) & (ss > 0)
+        st_live = np.where(live, st, 1.0)
+        total = np.zeros(len(members))
+        for mu, w_mu in intervals:
+            out = 1.0 - (rough_exit_reflectance(mu, eta, roughness) if roughness > 0 else fresnel_unpolarised(mu, eta))
+            denom = 1.0 + g * g + 2.0 * g * mu  # scattering angle between the beam (down) and the way out: cos = −μ
+            phase = (1.0 - g * g) / (4.0 * np.pi * denom * np.sqrt(denom))
+            a = st_live * (1.0 + 1.0 / mu)
+            depth = -np.expm1(-a * d) / a  # 1/a for a half-space (d = inf)
+            total += np.sum(2.0 * np.pi * ss * phase * out * depth * w_mu, axis=1)
+        total = np.where(live[:, 0], total, 0.0)
+        with _SS_TOTALS_LOCK:
+            for key, value in zip(members, total.tolist()):
+                _SS_TOTALS[key] = found[key] = value
+            while len(_SS_TOTALS) > SS_TOTALS_KEPT:
+                _SS_TOTALS.popitem(last=False)
+    return np.array([found[key] for key in keys])
+
+
+def clear_single_scattering_totals() -> None:
+    """Forget :func:`single_scattering_totals`' results (the bench's cold timings)."""
+    with _SS_TOTALS_LOCK:
+        _SS_TOTALS.clear()

@@ -21,7 +21,8 @@ import warnings
 
 import numpy as np
 
-from .beam_diffusion import layered_spectra_beam, single_scattering_fast_layers, single_scattering_total
+from . import beam_diffusion
+from .beam_diffusion import layered_spectra_beam, single_scattering_fast_layers
 from .layers import Stack
 from .stacking import StackSpectra
 
@@ -52,7 +53,7 @@ def _top_single_scattering(stack: Stack, c: int) -> tuple[float, float, float, f
 
 def single_scattering_totals(stack: Stack) -> np.ndarray:
     """Total once-scattered reflectance of the top layer per channel (C,)."""
-    return np.array([single_scattering_total(*_top_single_scattering(stack, c)) for c in range(stack.n_channels)])
+    return beam_diffusion.single_scattering_totals([_top_single_scattering(stack, c) for c in range(stack.n_channels)])
 
 
 def single_scattering_profile(stack: Stack, r_mm: np.ndarray) -> np.ndarray:

@@ -204,9 +204,9 @@ class BeamDiffusion(ProfileModel):
         return single_scattering_totals(stack)
 
     def clear_caches(self):
-        from .beam_diffusion import _single_scattering_table, single_scattering_total
+        from .beam_diffusion import _single_scattering_table, clear_single_scattering_totals
 
-        single_scattering_total.cache_clear()
+        clear_single_scattering_totals()
         _single_scattering_table.cache_clear()
 
 
@@ -265,14 +265,14 @@ class Transport(ProfileModel):
         return ss_totals(stack, tolerance)
 
     def clear_caches(self):
-        from .beam_diffusion import _single_scattering_table, single_scattering_total
+        from .beam_diffusion import _single_scattering_table, clear_single_scattering_totals
         from .transport import _channel_cached, _phases, _scattering_of, clear_layer_cache
 
         _channel_cached.cache_clear()
         clear_layer_cache()
         _scattering_of.cache_clear()
         _phases.cache_clear()
-        single_scattering_total.cache_clear()
+        clear_single_scattering_totals()
         _single_scattering_table.cache_clear()
 
 
