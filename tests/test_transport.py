@@ -593,3 +593,87 @@ def test_models_without_a_rough_face_say_so():
     prof = compute_profile(st, [0.1, 1.0], model="multipole")
     assert any("roughness 0.4 ignored" in w for w in prof.warnings)
     assert not any("ignored" in w for w in compute_profile(st, [0.1, 1.0], model="transport").warnings)
+
+
+def test_operators_at_minus_k_are_the_mirror_images():
+    """The symmetry the low-frequency interpolation rests on: solved directly (eigenmodes) at −k, every operator is
+    S A(k) S with S the real basis's mirror signs, for a thin and a thick slab and a half-space."""
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(4, 6, mu_c)
+    ops, streaming = tr._scattering_operators(tr._phases(4, 6, mu_c, 0.8), q), tr._streaming_of(q)
+    s = tr._mirror_signs(4, 6)
+    assert set(s.tolist()) == {-1.0, 1.0}
+    k = np.array([0.3, 4.0, 60.0])
+    for d in (0.02, 0.5, math.inf):
+        plus = tr._slab_elements(k, np.full(3, 30.0), np.full(3, 27.0), ops, streaming, q, d)
+        minus = tr._slab_elements(-k, np.full(3, 30.0), np.full(3, 27.0), ops, streaming, q, d)
+        for name in ("R", "T", "u", "d"):
+            a, b = getattr(plus, name), getattr(minus, name)
+            flipped = s[:, None] * a * s[None, :] if a.ndim == 3 else s * a
+            assert np.allclose(b, flipped, rtol=0, atol=1e-12 * max(np.abs(a).max(), 1e-300)), (d, name)
+
+
+@pytest.mark.parametrize("g", [0.8, 0.0])  # with the half-space table (the default skin's g) and without
+def test_low_frequencies_interpolated_equal_direct_solves(g):
+    """A finite layer's operators below LOW_K come from LOW_NODES Chebyshev solves (:func:`layer_slabs`); against
+    the eigenmode solve at each frequency (the second method) over albedo 0.3 to 1 (σa = 0 included), optical
+    thickness 0.05 to 100 and thickness 0.02 to 3 mm: within 1e-4 of each operator's largest entry (measured ≤ 3e-5
+    on skin media), and the exact value at k = 0."""
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(4, 6, mu_c)
+    ops, streaming = tr._scattering_of(4, 6, mu_c, g), tr._streaming(4, 6, mu_c)
+    for omega in (0.3, 0.9, 0.99, 0.9999, 1.0):
+        for st, d in ((20.0, 0.1), (60.0, 0.02), (2.5, 0.02), (30.0, 3.0)):
+            top = tr.low_frequency_nodes(st, d)[-1]
+            k = np.concatenate([[0.0], np.geomspace(1e-3 * top, top, 9)])
+            tr.clear_layer_cache()
+            got = tr.layer_slabs(k, np.full(k.size, st), np.full(k.size, omega * st), np.full(k.size, g), q, mu_c, d)
+            ref = tr._slab_elements(k, np.full(k.size, st), np.full(k.size, omega * st), ops, streaming, q, d)
+            for name in ("R", "T", "u", "d"):
+                a, b = getattr(ref, name), getattr(got, name)
+                scale = np.abs(a).reshape(k.size, -1).max(axis=1)
+                err = np.abs(a - b).reshape(k.size, -1).max(axis=1)
+                assert np.all(err <= 1e-4 * scale), (omega, st, d, name, float(np.max(err / scale)))
+                assert err[0] <= 1e-8 * scale[0]  # k = 0 is a node: solved
+    tr.clear_layer_cache()
+
+
+def test_the_finest_setting_solves_every_low_frequency(monkeypatch):
+    """The converged reference (8 × 10) interpolates nothing: every element is solved."""
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(8, 10, mu_c)
+    solved = []
+    real = tr._slab_elements
+    monkeypatch.setattr(tr, "_slab_elements", lambda kk, *args: solved.append(kk.size) or real(kk, *args))
+    k = np.array([0.0, 0.1, 0.5, 1.0])
+    tr.clear_layer_cache()
+    tr.layer_slabs(k, np.full(4, 20.0), np.full(4, 18.0), np.full(4, 0.5), q, mu_c, 0.1)
+    assert sum(solved) == 4
+    tr.clear_layer_cache()
+
+
+def test_low_frequency_interpolation_keeps_the_skin_profile():
+    """fitzpatrick_iii at 21 wavelengths under the default rough face, the interpolation switched off (every
+    frequency solved) against on: R(r) within 1e-4 from 0.05 mm out wherever R is above 1e-3 of R(0.05 mm)
+    (measured 1e-5) and within 2e-3 down to 1e-5 of it (measured 9e-4); totals identical."""
+    from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS
+    from multilayer_skin.addon.skin.spectral_profile import ColourSettings
+
+    stack = skin_stack(load_library().get("fitzpatrick_iii").skin, ColourSettings().wavelengths(),
+                       roughness=DEFAULT_ROUGHNESS)
+    r = np.concatenate([[0.0], np.geomspace(0.005, 20.0, 120)])
+    out = {}
+    for kappa in (tr.LOW_KAPPA, 0.0):
+        tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+        old, tr.LOW_KAPPA = tr.LOW_KAPPA, kappa
+        try:
+            out[kappa] = compute_profile(stack, r, model="transport")
+        finally:
+            tr.LOW_KAPPA = old
+    tr._channel_cached.cache_clear(), tr.clear_layer_cache()
+    on, off = out[tr.LOW_KAPPA], out[0.0]
+    ref = off.R[:, np.searchsorted(r, 0.05)][:, None]
+    for level, bound in ((1e-3, 1e-4), (1e-5, 2e-3)):
+        keep = (r[None, :] >= 0.05) & (off.R > level * ref)
+        assert np.max(np.abs(on.R[keep] / off.R[keep] - 1)) < bound
+    assert np.array_equal(on.R_total, off.R_total)

@@ -18,7 +18,8 @@ discretised directions at any optical thickness, a half-space in one step.
 Layers are then added (van de Hulst 1980), bottom-up onto a half-space (at the default setting under the
 default skin's face, the half-space's operators come from a table in (albedo, k/σt), :mod:`.halfspace_table`, and
 a finite layer's from its medium's tabulated half-space carried down by a matrix exponential,
-:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem).
+:func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem; at k below min(0.1 σt, 0.5/d) a finite layer's
+operators, analytic and even or odd in k, are interpolated from four solves at Chebyshev nodes, :func:`layer_slabs`).
 Both faces reflect with the Fresnel factor of each direction (total
 internal reflection included); the beam bounces between them. A rough top face
 (``Stack.roughness``, GGX) reflects each direction with its rough internal
@@ -60,6 +61,7 @@ import numpy as np
 from ..errors import InputError
 from . import halfspace_table
 from .beam_diffusion import single_scattering_fast_layers, single_scattering_total
+from .beam_diffusion import single_scattering_totals as _layers_single_scattering_totals
 from .blas import one_blas_thread
 from .discrete_ordinates import slab_from_halfspace, slab_operators
 from .fresnel import fresnel_unpolarised
@@ -382,6 +384,54 @@ _LAYER_CACHE: OrderedDict = OrderedDict()
 _LAYER_LOCK = threading.Lock()
 
 
+#: A finite layer's operators are analytic in the frequency k, and even or odd in it (R(−k) = S R(k) S, S the
+#: mirror signs of the real basis, :func:`_mirror_signs`), with their nearest singularities a few tenths of σt and
+#: of 1/d away. So below LOW_K = min(LOW_KAPPA σt, LOW_DEPTH / d) they are interpolated from LOW_NODES exact solves
+#: at the non-negative Chebyshev nodes of [−LOW_K, LOW_K] (k = 0 one of them; the negative ones by the symmetry,
+#: a polynomial of degree 2·LOW_NODES − 2): about half of an epidermis's frequencies. Measured on the stack it builds
+#: (the multiply scattered R̂(k) under the rough face; fitzpatrick_i/iii/vi, epidermis 0.05–3 mm): within 2.2e-6,
+#: the operators within 3e-5 of their largest entry (0.2 σt or no 1/d bound: 1e-4–5e-3 off; 3 nodes: 2e-4).
+LOW_KAPPA, LOW_DEPTH, LOW_NODES = 0.1, 0.5, 4
+
+
+def low_frequency_nodes(sigma_t: float, thickness_mm: float) -> np.ndarray:
+    """The non-negative Chebyshev nodes (1/mm, ascending, 0 first) from which :func:`layer_slabs` interpolates a
+    finite layer's operators at 0 < k ≤ LOW_K (its last entry, not a node, is LOW_K itself)."""
+    top = min(LOW_KAPPA * sigma_t, LOW_DEPTH / thickness_mm)
+    n = 2 * LOW_NODES - 1
+    x = top * np.cos(np.pi * (np.arange(LOW_NODES) + 0.5) / n)[::-1]  # the non-negative half, ascending
+    x[0] = 0.0  # cos(π/2), round-off
+    return np.append(x, top)
+
+
+def _low_frequency_weights(nodes: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) (K, LOW_NODES): the Lagrange weights at ``k`` of the Chebyshev nodes +x_p and −x_p (b₀ = 0: k = 0 is
+    one node), so that f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S. Barycentric, with the Chebyshev points' own
+    weights (−1)^j sin((2j + 1)π/2n) (Berrut & Trefethen 2004, eq. 5.1)."""
+    x = nodes[:-1]
+    P = x.size - 1
+    n = 2 * P + 1
+    full = np.concatenate([-x[:0:-1], x])  # −x_P … −x_1, 0, x_1 … x_P: the points cos((2j + 1)π/2n) descending
+    j = np.arange(n)[::-1]
+    w = (-1.0) ** j * np.sin((2 * j + 1) * np.pi / (2 * n))
+    lag = w[None, :] / (k[:, None] - full[None, :])
+    lag /= lag.sum(axis=1, keepdims=True)
+    return lag[:, P:], np.concatenate([np.zeros((k.size, 1)), lag[:, P - 1::-1]], axis=1)
+
+
+@lru_cache(maxsize=32)
+def _mirror_signs(n_mu: int, n_phi: int) -> np.ndarray:
+    """Signs s (N,) of the real basis under the mirror x → −x (:func:`real_basis`: +1 for e⁺, −1 for e⁻), with which
+    every operator at −k is S A(k) S, S = diag(s)."""
+    n = n_mu * n_phi
+    mirror = np.zeros((n, n))
+    for m in range(n_mu):
+        for b in range(n_phi):
+            mirror[m * n_phi + b, m * n_phi + n_phi - 1 - b] = 1.0
+    V = real_basis(n_mu, n_phi)
+    return np.round(np.diag((V.conj().T @ mirror @ V).real))
+
+
 def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.ndarray, q: Quadrature, mu_c,
                 thickness_mm: float) -> Slab:
     """Operators of one layer for a batch of elements (k, σt, σs, g each (E,): the δ-M-scaled medium of a channel
@@ -389,6 +439,8 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     sample, a slider) re-solves only that layer at the frequencies both share. The missing elements of every
     medium are solved in one batch; with a :mod:`.halfspace_table` for the medium's phase function and directions
     a half-space is read from it, and a finite slab built from its tabulated half-space (:func:`_slab_from_table`).
+    A finite layer's low frequencies (below :data:`LOW_KAPPA` σt and :data:`LOW_DEPTH`/d) are interpolated from its
+    :func:`low_frequency_nodes`, except at the finest setting (the converged reference solves every one).
     """
     k, st, ss, gg = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s, g))
     semi = math.isinf(thickness_mm)
@@ -405,25 +457,53 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
             _LAYER_CACHE.popitem(last=False)
         kk = k.tolist()
         missing = [i for i, (m, x) in enumerate(zip(media, kk)) if x not in nodes_of[m]]
-    if missing:
+        interpolates = not semi and q.n_phi > 0 and (q.n_mu, q.n_phi) != SETTINGS[-1][1:3]
+    low: dict = {}  # medium → the missing frequencies interpolated from its low-frequency nodes
+    jobs: dict = {}  # (medium, k) → solved exactly
+    reach: dict = {}  # medium → (LOW_K, its nodes as floats), or None where it is solved at every frequency
+    for i in missing:
+        m, x = media[i], kk[i]
+        if m not in reach:
+            nodes = low_frequency_nodes(m[0], thickness_mm).tolist() if interpolates and m[1] > 0 else None
+            reach[m] = None if nodes is None else (nodes[-1], nodes[:-1])
+        if reach[m] is not None and 0.0 < x <= reach[m][0] and x not in reach[m][1]:
+            if m not in low:
+                low[m] = []
+                jobs.update(((m, n), None) for n in reach[m][1] if n not in nodes_of[m])
+            low[m].append(x)
+        else:
+            jobs[(m, x)] = None
+    if jobs:
         groups = {}  # elements of the same g share the scattering operators
-        for i in missing:
-            groups.setdefault(media[i][2], []).append(i)
+        for m, x in jobs:
+            groups.setdefault(m[2], []).append((m, x))
         for g_value, members in groups.items():
-            sel = np.array(members)
+            kj, sj, ssj = (np.array(v) for v in zip(*((x, m[0], m[1]) for m, x in members)))
             key = (q.n_mu, q.n_phi, mu_c, g_value)
             ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
             tab = halfspace_table.table(key, halfspace_solver(key))  # the default skin's g and face
             if tab is not None and semi:
-                new = _halfspace_from_table(tab, k[sel], st[sel], ss[sel], ops, streaming, q)
+                new = _halfspace_from_table(tab, kj, sj, ssj, ops, streaming, q)
             elif tab is not None:
-                new = _slab_from_table(tab, k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
+                new = _slab_from_table(tab, kj, sj, ssj, ops, streaming, q, thickness_mm)
             else:
-                new = _slab_elements(k[sel], st[sel], ss[sel], ops, streaming, q, thickness_mm)
+                new = _slab_elements(kj, sj, ssj, ops, streaming, q, thickness_mm)
             with _LAYER_LOCK:
-                for j, i in enumerate(members):
-                    nodes_of[media[i]][kk[i]] = (new.R[j], None if semi else new.T[j], new.u[j],
-                                                 None if semi else new.d[j])
+                for j, (m, x) in enumerate(members):
+                    nodes_of[m][x] = (new.R[j], None if semi else new.T[j], new.u[j], None if semi else new.d[j])
+    if low:
+        s = _mirror_signs(q.n_mu, q.n_phi)
+        flip = np.outer(s, s).ravel()
+        for m, xs in low.items():
+            a, b = _low_frequency_weights(np.array([*reach[m][1], reach[m][0]]), np.array(xs))
+            at = [nodes_of[m][n] for n in reach[m][1]]
+            R, T = (np.stack([r[j] for r in at]).reshape(len(at), -1) for j in (0, 1))  # the nodes' (P, N²)
+            u, d = (np.stack([r[j] for r in at]) for j in (2, 3))
+            R, T = ((a @ A + (b @ A) * flip).reshape(len(xs), s.size, s.size) for A in (R, T))
+            u, d = (a @ v + (b @ v) * s for v in (u, d))
+            with _LAYER_LOCK:
+                for j, x in enumerate(xs):
+                    nodes_of[m][x] = (R[j], T[j], u[j], d[j])
     rows = [nodes_of[m][x] for m, x in zip(media, kk)]
     R, u = np.stack([r[0] for r in rows]), np.stack([r[2] for r in rows])
     if semi:
@@ -992,6 +1072,8 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     requests = [(c, (0.0,)) for c in range(C)] + [(c, tuple(kcs[c][1:])) for c in range(C) if kcs[c].size > 1]
     _channels(stack, requests, n_mu, n_phi)
     _channels(stack, [(c, (0.0,)) for c in range(C)], TOTALS_MU[(n_mu, n_phi)], 0)
+    for order in (legendre_order(n_mu, n_phi), legendre_order(TOTALS_MU[(n_mu, n_phi)], 0)):
+        _single_scattering_totals(stack, order)  # every channel's, in one pass, for the totals' scales below
 
     def solve(c: int):
         ms, tt, coll_c, r_coll_c = _channel(stack, c, (0.0,), n_mu, n_phi)
@@ -1066,5 +1148,9 @@ def single_scattering_profile(stack: Stack, r_mm: np.ndarray, tolerance: float =
 
 def single_scattering_totals(stack: Stack, tolerance: float = 1e-4) -> np.ndarray:
     """∫ of :func:`single_scattering_profile` per channel (C,)."""
-    order = _setting_order(stack, tolerance)
-    return np.array([_single_scattering_total(stack, c, order) for c in range(stack.n_channels)])
+    return _single_scattering_totals(stack, _setting_order(stack, tolerance))
+
+
+def _single_scattering_totals(stack: Stack, order: int) -> np.ndarray:
+    """:func:`_single_scattering_total` of every channel (C,), integrated in one pass (and remembered per channel)."""
+    return _layers_single_scattering_totals([_top_single_scattering(stack, c, order) for c in range(stack.n_channels)])
