@@ -283,15 +283,15 @@ def test_dimensionless_rows_equal_integrating_at_each_node(case, monkeypatch):
     sigma_t = sa + ss if st is None else st
     assert bd.SS_TAU_RANGE[0] <= sigma_t * d <= bd.SS_TAU_RANGE[1]
     r = np.geomspace(1e-7 / sigma_t, 60.0 / sigma_t, 1500)
-    read, from_rows = [], bd._dimensionless_ln_xf
-    monkeypatch.setattr(bd, "_dimensionless_ln_xf", lambda *a: read.append(from_rows(*a)) or read[-1])
-    bd._single_scattering_table.cache_clear()
+    read, from_rows = [], bd._dimensionless_ln_xfs
+    monkeypatch.setattr(bd, "_dimensionless_ln_xfs", lambda *a: read.extend(from_rows(*a)) or read[-1:])
+    bd.clear_single_scattering_tables()
     rows = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
     assert len(read) == 1 and read[0] is not None  # the table came from the rows
     monkeypatch.setattr(bd, "SS_TAU_RANGE", (1e30, 1e31))
-    bd._single_scattering_table.cache_clear()
+    bd.clear_single_scattering_tables()
     direct = bd.single_scattering_fast(sa, ss, g, eta, d, r, sigma_t=st, roughness=rough)
-    bd._single_scattering_table.cache_clear()
+    bd.clear_single_scattering_tables()
     keep = direct > 1e-9 * direct.max()
     assert keep.sum() > 500 and np.all(rows >= 0.0)
     assert np.max(np.abs(rows[keep] / direct[keep] - 1.0)) < 1e-4

@@ -429,40 +429,84 @@ SS_TABLE_RANGE = (1e-6, 59.5)
 SS_NEAR_FIELD, SS_NEAR_PER_DECADE = 1e-3, 8
 
 
-@lru_cache(maxsize=256)
-def _single_scattering_table(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
-                             sigma_t: float | None, roughness: float):
-    """ln(r R_ss) on runs of nodes uniform in x = ln r (:class:`.lagrange.UniformRuns`), for
-    :func:`single_scattering_fast`: from 10⁻⁶ mean free paths at :data:`SS_NEAR_PER_DECADE` per decade, from
-    :data:`SS_NEAR_FIELD` at :data:`SS_PER_DECADE`, one run ending and the next starting at r_cut = d/√(η² − 1)
-    (a smooth face: beyond it the film's once-scattered light is totally internally reflected, a kink), up to
-    :data:`SS_TABLE_RANGE`'s end; None where R_ss is 0 at a node (it cannot be interpolated in the log): beyond
-    r_cut under a smooth face, or anywhere for a non-scattering layer."""
+#: :func:`_single_scattering_tables` by their layer (the most recent SS_TABLES_KEPT).
+SS_TABLES_KEPT = 256
+_SS_TABLES: OrderedDict = OrderedDict()
+
+
+def _table_runs(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float, sigma_t: float | None,
+                roughness: float):
+    """(runs, σt) of a layer's table, or None where R_ss vanishes beyond r_cut (:func:`_single_scattering_tables`)."""
     st = sigma_a + sigma_s if sigma_t is None else sigma_t
     lo, mid, hi = (math.log(x / st) for x in (SS_TABLE_RANGE[0], SS_NEAR_FIELD, SS_TABLE_RANGE[1]))
     cut = thickness_mm / math.sqrt(eta * eta - 1.0) if eta > 1.0 and math.isfinite(thickness_mm) else math.inf
     if roughness <= 0.0 and cut < math.exp(hi):
         return None
     ends = sorted({lo, mid, hi} | ({math.log(cut)} if lo < math.log(cut) < hi else set()))
-    runs = uniform_runs(ends, [SS_NEAR_PER_DECADE if b <= mid else SS_PER_DECADE for b in ends[1:]])
-    x = run_nodes(runs)
-    ln_rf = None
-    if roughness > 0.0 and sigma_s > 0.0 and SS_TAU_RANGE[0] <= st * thickness_mm <= SS_TAU_RANGE[1]:
-        ln_rf = _dimensionless_ln_xf(g, eta, roughness, x - math.log(thickness_mm), math.log(st * thickness_mm))
-        if ln_rf is not None:
-            ln_rf = ln_rf + math.log(sigma_s)
-    if ln_rf is None:
-        f = single_scattering(sigma_a, sigma_s, g, eta, thickness_mm, np.exp(x), sigma_t=sigma_t,
-                              roughness=roughness)
-        if np.any(f <= 0.0):
-            return None
-        ln_rf = np.log(np.exp(x) * f)
-    return UniformRuns.on(runs, ln_rf)
+    return uniform_runs(ends, [SS_NEAR_PER_DECADE if b <= mid else SS_PER_DECADE for b in ends[1:]]), st
+
+
+def _single_scattering_tables(layers: list[tuple]) -> list:
+    """Per layer (each of ``layers`` the arguments (σa, σs, g, η, d, σt or None, roughness)), for
+    :func:`single_scattering_fast`: ln(r R_ss) on runs of nodes uniform in x = ln r (:class:`.lagrange.UniformRuns`),
+    from 10⁻⁶ mean free paths at :data:`SS_NEAR_PER_DECADE` per decade, from :data:`SS_NEAR_FIELD` at
+    :data:`SS_PER_DECADE`, one run ending and the next starting at r_cut = d/√(η² − 1) (a smooth face: beyond it the
+    film's once-scattered light is totally internally reflected, a kink), up to :data:`SS_TABLE_RANGE`'s end; None
+    where R_ss is 0 at a node (it cannot be interpolated in the log): beyond r_cut under a smooth face, or anywhere
+    for a non-scattering layer. Remembered per layer. The missing ones under a rough face (τ in
+    :data:`SS_TAU_RANGE`) are read from the dimensionless rows together, one vectorised pass per face
+    (:func:`_dimensionless_ln_xfs`); the others are integrated at their nodes."""
+    keys = [tuple(args) for args in layers]
+    with _SS_TOTALS_LOCK:
+        found = {key: _SS_TABLES[key] for key in keys if key in _SS_TABLES}
+    todo = [key for key in dict.fromkeys(keys) if key not in found]
+    runs_of = {key: _table_runs(*key) for key in todo}
+    from_rows: dict = {}  # (g, η, roughness) → the layers read from that face's rows
+    for key in todo:
+        sa, ss, g, eta, d, _, rough = key
+        if runs_of[key] is not None and rough > 0.0 and ss > 0.0 \
+                and SS_TAU_RANGE[0] <= runs_of[key][1] * d <= SS_TAU_RANGE[1]:
+            from_rows.setdefault((g, eta, rough), []).append(key)
+    ln_rf_of: dict = {}
+    for face, members in from_rows.items():
+        queries = [(run_nodes(runs_of[key][0]) - math.log(key[4]), math.log(runs_of[key][1] * key[4]))
+                   for key in members]
+        for key, ln_xf in zip(members, _dimensionless_ln_xfs(*face, queries)):
+            if ln_xf is not None:
+                ln_rf_of[key] = ln_xf + math.log(key[1])
+    made = {}
+    for key in todo:
+        if runs_of[key] is None:
+            made[key] = None
+            continue
+        runs = runs_of[key][0]
+        ln_rf = ln_rf_of.get(key)
+        if ln_rf is None:
+            x = run_nodes(runs)
+            sa, ss, g, eta, d, st, rough = key
+            f = single_scattering(sa, ss, g, eta, d, np.exp(x), sigma_t=st, roughness=rough)
+            if np.any(f <= 0.0):
+                made[key] = None
+                continue
+            ln_rf = np.log(np.exp(x) * f)
+        made[key] = UniformRuns.on(runs, ln_rf)
+    with _SS_TOTALS_LOCK:
+        for key, table in made.items():
+            _SS_TABLES[key] = found[key] = table
+        while len(_SS_TABLES) > SS_TABLES_KEPT:
+            _SS_TABLES.popitem(last=False)
+    return [found[key] for key in keys]
+
+
+def clear_single_scattering_tables() -> None:
+    """Forget :func:`_single_scattering_tables`' tables (the bench's cold timings)."""
+    with _SS_TOTALS_LOCK:
+        _SS_TABLES.clear()
 
 
 #: A finite layer's once-scattered light depends on r and d only through X = σt r and τ = σt d (σt the
 #: attenuation): R_ss = σs σt F(X; τ; g, η, roughness), so ln(r R_ss) = ln σs + ln(X F). Under a rough face, with
-#: τ in SS_TAU_RANGE, :func:`_single_scattering_table` reads ln(X F) from rows of a table in u = ln(r/d) = ln X − ln τ
+#: τ in SS_TAU_RANGE, :func:`_single_scattering_tables` reads ln(X F) from rows of a table in u = ln(r/d) = ln X − ln τ
 #: (the face's kink, r = d/√(η² − 1), at a fixed u) at SS_TAU_PER_DECADE values of ln τ per decade, cubic in both,
 #: instead of integrating at each of its nodes. The rows do not depend on the skin (only on g, η and roughness) and
 #: are made on first use (:func:`_dimensionless_row`, one integral per node, like one layer's table) and kept for the
@@ -505,13 +549,28 @@ def _dimensionless_row(g: float, eta: float, roughness: float, j: int) -> Unifor
 
 def _dimensionless_ln_xf(g: float, eta: float, roughness: float, u: np.ndarray, v: float) -> np.ndarray | None:
     """ln(X F) at u = ln(r/d) and v = ln τ from the four rows around v (cubic in ln τ, :func:`_dimensionless_row`);
-    None where a stencil meets a node the rows leave out."""
-    pos = (v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0)
+    None where a stencil meets a node the rows leave out. One query of :func:`_dimensionless_ln_xfs`."""
+    return _dimensionless_ln_xfs(g, eta, roughness, [(u, v)])[0]
+
+
+def _dimensionless_ln_xfs(g: float, eta: float, roughness: float, queries: list[tuple[np.ndarray, float]]) -> list:
+    """:func:`_dimensionless_ln_xf` of several queries (u, v) on one face: every row any of them needs evaluated once
+    at all their u (:func:`.lagrange.evaluate_runs`), each query the cubic blend of its four (the cubic of each point
+    is linear in the rows' values, so blending after evaluating equals evaluating the blend)."""
     last = int(round(math.log10(SS_TAU_RANGE[1] / SS_TAU_RANGE[0]) * SS_TAU_PER_DECADE))
-    j = min(max(int(math.floor(pos)), 1), last - 2)
-    rows = [_dimensionless_row(g, eta, roughness, k) for k in range(j - 1, j + 3)]
-    out = UniformRuns.blend(rows, cubic_weights(np.array(pos - j)))(u) - np.exp(u + v)
-    return None if not np.all(np.isfinite(out)) else out
+    pos = [(v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0) for _, v in queries]
+    first = [min(max(int(math.floor(p)), 1), last - 2) - 1 for p in pos]
+    needed = sorted({j + i for j in first for i in range(4)})
+    values = evaluate_runs([_dimensionless_row(g, eta, roughness, j) for j in needed],
+                           np.concatenate([u for u, _ in queries]))
+    row = {j: n for n, j in enumerate(needed)}
+    out, at = [], 0
+    for (u, v), p, j in zip(queries, pos, first):
+        w = cubic_weights(np.array(p - j - 1))
+        blend = w @ values[[row[j + i] for i in range(4)], at:at + u.size] - np.exp(u + v)
+        at += u.size
+        out.append(blend if np.all(np.isfinite(blend)) else None)
+    return out
 
 
 def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,
@@ -532,7 +591,7 @@ def single_scattering_fast_layers(layers: list[tuple], r_mm: np.ndarray) -> np.n
     (:func:`.lagrange.evaluate_runs`): a profile's 21 channels cost one evaluation's overhead, not 21."""
     r = np.asarray(r_mm, dtype=float)
     out = np.zeros((len(layers), r.size))
-    tables = [_single_scattering_table(*args) for args in layers]
+    tables = _single_scattering_tables(layers)
     live = [i for i, t in enumerate(tables) if t is not None]
     for i, args in enumerate(layers):
         if tables[i] is None:  # R_ss vanishes at a node: exactly
