@@ -204,10 +204,10 @@ class BeamDiffusion(ProfileModel):
         return single_scattering_totals(stack)
 
     def clear_caches(self):
-        from .beam_diffusion import _single_scattering_table, clear_single_scattering_totals
+        from .beam_diffusion import clear_single_scattering_tables, clear_single_scattering_totals
 
         clear_single_scattering_totals()
-        _single_scattering_table.cache_clear()
+        clear_single_scattering_tables()
 
 
 class BeamDiffusionAD(_AddingDoublingTotals, BeamDiffusion):
@@ -265,15 +265,15 @@ class Transport(ProfileModel):
         return ss_totals(stack, tolerance)
 
     def clear_caches(self):
-        from .beam_diffusion import _single_scattering_table, clear_single_scattering_totals
-        from .transport import _channel_cached, _phases, _scattering_of, clear_layer_cache
+        """Forget every result that depends on the skin's values; the quadrature's phase and scattering matrices
+        (per g, like the half-space table) stay."""
+        from .beam_diffusion import clear_single_scattering_tables, clear_single_scattering_totals
+        from .transport import _channel_cached, clear_layer_cache
 
         _channel_cached.cache_clear()
         clear_layer_cache()
-        _scattering_of.cache_clear()
-        _phases.cache_clear()
         clear_single_scattering_totals()
-        _single_scattering_table.cache_clear()
+        clear_single_scattering_tables()
 
 
 #: Every model by name, in the order the CLI lists them.

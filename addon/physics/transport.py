@@ -488,27 +488,29 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
                 new = _slab_from_table(tab, kj, sj, ssj, ops, streaming, q, thickness_mm)
             else:
                 new = _slab_elements(kj, sj, ssj, ops, streaming, q, thickness_mm)
-            with _LAYER_LOCK:
+            with _LAYER_LOCK:  # each kept as a (1, …) view, so that a batch is one concatenation below
                 for j, (m, x) in enumerate(members):
-                    nodes_of[m][x] = (new.R[j], None if semi else new.T[j], new.u[j], None if semi else new.d[j])
+                    nodes_of[m][x] = (new.R[j:j + 1], None if semi else new.T[j:j + 1], new.u[j:j + 1],
+                                      None if semi else new.d[j:j + 1])
     if low:
         s = _mirror_signs(q.n_mu, q.n_phi)
         flip = np.outer(s, s).ravel()
         for m, xs in low.items():
             a, b = _low_frequency_weights(np.array([*reach[m][1], reach[m][0]]), np.array(xs))
             at = [nodes_of[m][n] for n in reach[m][1]]
-            R, T = (np.stack([r[j] for r in at]).reshape(len(at), -1) for j in (0, 1))  # the nodes' (P, N²)
-            u, d = (np.stack([r[j] for r in at]) for j in (2, 3))
+            R, T = (np.concatenate([r[j] for r in at]).reshape(len(at), -1) for j in (0, 1))  # the nodes' (P, N²)
+            u, d = (np.concatenate([r[j] for r in at]) for j in (2, 3))
             R, T = ((a @ A + (b @ A) * flip).reshape(len(xs), s.size, s.size) for A in (R, T))
             u, d = (a @ v + (b @ v) * s for v in (u, d))
             with _LAYER_LOCK:
                 for j, x in enumerate(xs):
-                    nodes_of[m][x] = (R[j], T[j], u[j], d[j])
+                    nodes_of[m][x] = (R[j:j + 1], T[j:j + 1], u[j:j + 1], d[j:j + 1])
     rows = [nodes_of[m][x] for m, x in zip(media, kk)]
-    R, u = np.stack([r[0] for r in rows]), np.stack([r[2] for r in rows])
+    R, u = np.concatenate([r[0] for r in rows]), np.concatenate([r[2] for r in rows])
     if semi:
         return Slab(R, np.zeros_like(R), u, np.zeros_like(u), np.zeros(k.size))
-    return Slab(R, np.stack([r[1] for r in rows]), u, np.stack([r[3] for r in rows]), np.exp(-st * thickness_mm))
+    return Slab(R, np.concatenate([r[1] for r in rows]), u, np.concatenate([r[3] for r in rows]),
+                np.exp(-st * thickness_mm))
 
 
 def _table_variables(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray
@@ -796,7 +798,7 @@ _channel_cached = _ResultCache(CHANNEL_CACHE_SIZE)
 
 def _channel_key(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int) -> tuple:
     return (tuple(_layer_key(layer, c) for layer in stack.layers), float(stack.outside_eta), float(stack.below_eta),
-            tuple(float(x) for x in k), n_mu, n_phi, float(stack.roughness))
+            tuple(np.asarray(k, dtype=float).tolist()), n_mu, n_phi, float(stack.roughness))
 
 
 def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi: int) -> list:
@@ -1086,18 +1088,22 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
         return ms, tt, coll_c, r_coll_c
 
     results = [solve(c) for c in range(C)]
+    shared: dict = {}  # channels on the same frequencies: one spline through all their spectra (values (n, m))
     for c, (ms, tt, coll[c], r_coll[c]) in enumerate(results):
-        kc = kcs[c]
-        if kc.size == 1:
+        if kcs[c].size == 1:
             R[c], T[c] = ms[0], tt[0]
             continue
-        low = k < kc[1]
         for out, f in ((R, ms), (T, tt)):
-            if not f.any():  # a half-space transmits nothing: T stays 0, no spline
-                continue
-            spline = spectrum_interpolant(np.log(kc[1:]), f[1:])
-            out[c] = spline(np.log(np.clip(k, kc[1], kc[-1])))
+            if f.any():  # a half-space transmits nothing: T stays 0, no spline
+                shared.setdefault(kcs[c].tobytes(), (kcs[c], []))[1].append((out, c, f))
+    for kc, members in shared.values():
+        spline = spectrum_interpolant(np.log(kc[1:]), np.stack([f[1:] for _, _, f in members], axis=1))
+        low, inside = k < kc[1], (k >= kc[1]) & (k <= kc[-1])
+        values = spline(np.log(k[inside]))
+        for j, (out, c, f) in enumerate(members):
+            out[c, inside] = values[:, j]
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
+            out[c, k > kc[-1]] = f[-1]  # held at the last frequency's value
     return R, T, coll, r_coll
 
 
@@ -1112,11 +1118,23 @@ def spectrum_interpolant(ln_k: np.ndarray, values: np.ndarray):
     diffusion poles), far compared with the lattice spacing, so a high degree converges fast: at 8 nodes per decade
     degree 7 was within 0.24 % in R(r) where a cubic was 0.3 % off near the entry point and 28 % in the far tail
     (:data:`SETTINGS`)."""
+    from scipy.interpolate import BSpline
+
+    knots, to_coefficients, degree = _spline_basis(tuple(np.asarray(ln_k, dtype=float).tolist()))
+    return BSpline.construct_fast(knots, to_coefficients @ values, degree)
+
+
+@lru_cache(maxsize=128)
+def _spline_basis(ln_k: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray, int]:
+    """(knots, the map from values at the nodes to B-spline coefficients, degree) of :func:`spectrum_interpolant`
+    on these nodes: the interpolating spline is linear in the values, so scipy's is made once per node set, through
+    the identity (the nodes lie on a fixed lattice, so profiles of different skins share them)."""
     from scipy.interpolate import make_interp_spline
 
-    degree = min(SPLINE_DEGREE, ln_k.size - 1)
+    degree = min(SPLINE_DEGREE, len(ln_k) - 1)
     degree -= 1 - degree % 2  # odd: the not-a-knot-like knots of an interpolating spline sit on the nodes
-    return make_interp_spline(ln_k, values, k=max(degree, 1))
+    basis = make_interp_spline(np.array(ln_k), np.eye(len(ln_k)), k=max(degree, 1))
+    return basis.t, basis.c, max(degree, 1)
 
 
 def _setting_order(stack: Stack, tolerance: float) -> int:
