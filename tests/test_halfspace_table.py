@@ -51,7 +51,8 @@ def test_table_matches_direct_solves():
                                                     ("fitzpatrick_vi", 1.0), ("fitzpatrick_vi", 4.0)])
 def test_profiles_with_the_table_equal_direct_ones(preset, melanin_factor, monkeypatch):
     """A whole transport skin profile with its layers from the table against the same with every layer solved
-    directly: totals equal (they come from the azimuth-averaged solve) and R(r) within 1e-4 wherever it is above
+    directly: totals within 1e-6 (they come from the azimuth-averaged solve, its half-spaces from its own table:
+    measured ≤ 8e-8) and R(r) within 1e-4 wherever it is above
     10⁻⁶ of its peak. The last case is the melanin map's darkest sample: its epidermis's beam near a mode's decay
     rate once put a 1.7 % outlier into one frequency, and the spline through the frequencies rang out to
     r = 1.8 m (R(r) negative there, 37 % more light in green's clamped profile than its total)."""
@@ -64,7 +65,7 @@ def test_profiles_with_the_table_equal_direct_ones(preset, melanin_factor, monke
         out[enabled] = skin_profile(skin, model="transport", roughness=DEFAULT_ROUGHNESS)[0]
     get_model("transport").clear_caches()
     a, b = out[False], out[True]
-    assert np.allclose(b.R_total, a.R_total, rtol=1e-12)
+    assert np.allclose(b.R_total, a.R_total, rtol=1e-6, atol=0)
     assert not b.warnings and np.array_equal(a.r_mm, b.r_mm)
     keep = a.R > 1e-6 * a.R.max(axis=1, keepdims=True)
     assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-4
@@ -115,7 +116,7 @@ def test_other_stacks_with_the_table_equal_direct_ones(stack, monkeypatch):
     against every layer solved directly, on one radial grid: R(r) within 1e-3 wherever it is above 10⁻⁴ of
     R(0.05 mm) (measured ≤ 5.2e-4, at 30 mm under the 600-mean-free-path top, whose profile is the table's u∞
     alone; ≤ 1.2e-4 in the others; 7e-5 above 1 %), ∫|ΔR| 2πr dr within 1e-4 of the total (measured ≤ 2.2e-5),
-    totals and transmission identical."""
+    totals and transmission within 1e-6 (the totals' azimuth-averaged half-spaces come from their own table)."""
     r = np.concatenate([[0.0], np.geomspace(0.002, 30.0, 300)])
     out = {}
     for enabled in (False, True):
@@ -124,7 +125,8 @@ def test_other_stacks_with_the_table_equal_direct_ones(stack, monkeypatch):
         out[enabled] = compute_profile(stack, r, model="transport")
     get_model("transport").clear_caches()
     a, b = out[False], out[True]
-    assert np.array_equal(a.R_total, b.R_total) and np.array_equal(a.T_total, b.T_total)
+    assert np.allclose(a.R_total, b.R_total, rtol=1e-6, atol=0) and np.allclose(a.T_total, b.T_total, rtol=1e-6,
+                                                                                atol=1e-12)
     keep = (a.R > 1e-4 * a.R[:, [np.searchsorted(r, 0.05)]]) & (r[None, :] >= 0.01)
     assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-3
     assert np.all(trapezoid(np.abs(b.R - a.R) * 2 * np.pi * r, r, axis=1) <= 1e-4 * a.R_total)
@@ -250,3 +252,23 @@ def test_the_cli_says_when_it_generates_the_table(tmp_path, monkeypatch, capsys)
     finally:
         ht.clear_memory()
         get_model("transport").clear_caches()
+
+
+def test_the_azimuth_averaged_table_matches_direct_solves():
+    """The totals' azimuth-averaged half-spaces (24 directions, k = 0) read from their 1-D table in ln((1 − ω)/ω)
+    against one eigen-decomposition each at 400 random albedos from 0.3 to 1 − 10⁻⁶: within 1e-6 of each operator's
+    largest entry (measured 5e-8 for R, 9e-8 for u). Only the default skin's face and g have one."""
+    n_mu, _, mu_c, g = KEY
+    key = (tr.TOTALS_MU[(n_mu, 6)], 0, mu_c, g)
+    tab = ht.azimuthal_table(key, tr.halfspace_solver(key))
+    assert tab is not None and ht.azimuthal_table((24, 0, mu_c, 0.5), None) is None
+    rng = np.random.default_rng(7)
+    omega = np.clip(np.concatenate([1 - 10 ** rng.uniform(-6, np.log10(0.7), 300), rng.uniform(0.3, 1, 100)]),
+                    ht.OMEGA_RANGE[0], ht.OMEGA_RANGE[1])
+    R, u = ht.lookup(tab, omega, np.zeros(omega.size))
+    q = tr.quadrature(key[0], 0, mu_c)
+    ref = tr._slab_elements(np.zeros(omega.size), np.ones(omega.size), omega, tr._scattering_of(*key),
+                            tr._streaming(key[0], 0, mu_c), q, math.inf)
+    for a, b in ((ref.R, R), (ref.u, u)):
+        scale = np.abs(a).reshape(omega.size, -1).max(axis=1)
+        assert np.all(np.abs(a - b).reshape(omega.size, -1).max(axis=1) <= 1e-6 * scale)

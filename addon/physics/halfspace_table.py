@@ -6,7 +6,9 @@ for a given quadrature and phase function R and u are functions of (ω, κ) alon
 (the directions, critical cosine and Henyey–Greenstein g of :data:`TABLE_KEYS`), the dermis of every profile is
 such a half-space at ~30 frequencies per wavelength, and the epidermis, a finite slab, is built from its own
 medium's half-space R and u (:func:`.discrete_ordinates.slab_from_halfspace`): every eigenproblem of a profile's 4 × 6
-solve (the totals' azimuth-averaged solve keeps its own, two per wavelength). This module tabulates R, u on a
+solve. The totals' azimuth-averaged solve (24 directions at k = 0) reads its half-spaces from a 1-D table of its own in
+x (:func:`azimuthal_table`: 48 nodes per decade, made in memory in ~0.1 s; within 1e-7 of direct solves), so a
+profile of the default skin solves no eigenproblem at all. This module tabulates R, u on a
 lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0) and
 y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700
 half-spaces, 3–8 s on 2 cores), kept on disk in the user cache (:func:`cache_dir`, 35 MB), and interpolated by
@@ -16,8 +18,8 @@ Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10�
 2.3e-5 and u within 3.1e-5 of their largest entry at 12 nodes per decade of (1 − ω)/ω and 24 per decade of κ
 (8 × 16, the first lattice: 7.3e-5 / 1.5e-4, enough for the dermis, whose error the epidermis above it damps, but
 its epidermis profiles were 1e-3 off in the far tail; 12 × 24: ≤ 2.1e-4 in RGB wherever R(r) is above 10⁻⁴ of
-R(0.05 mm), 1.2e-5 at 0.05 mm; 16 × 32, 61 MB: 5e-5). Totals are unchanged (they come from the azimuth-averaged
-solve). Elements outside the range (ω < 0.3, κ > 10³) are solved directly; below κ = 10⁻⁴ the operators are
+R(0.05 mm), 1.2e-5 at 0.05 mm; 16 × 32, 61 MB: 5e-5). The totals, from the azimuth-averaged solve and its 1-D
+table, move by less than 1e-7. Elements outside the range (ω < 0.3, κ > 10³) are solved directly; below κ = 10⁻⁴ the operators are
 blended linearly with their κ = 0 values (a row of its own).
 """
 
@@ -142,6 +144,37 @@ def table(key, solve) -> dict | None:
         return data
 
 
+#: Nodes per decade of (1 − ω)/ω of the azimuth-averaged tables (:func:`azimuthal_table`).
+AZIMUTHAL_PER_DECADE = 48
+
+
+def azimuthal_table(key, solve) -> dict | None:
+    """The azimuth-averaged (N_φ = 0, k = 0: the totals' solve) half-spaces of ``key`` = (N_μ, 0, critical cosines,
+    g), for the faces and g of a :data:`TABLE_KEYS` key: R and u on :data:`AZIMUTHAL_PER_DECADE` nodes per decade of
+    x = ln((1 − ω)/ω) over :data:`OMEGA_RANGE` (three extra each side), from ``solve(ω, κ)``, made in memory on
+    first use (~300 half-spaces, 0.1–0.3 s) and kept for the process; None for other keys."""
+    n_mu, n_phi, mu_c, g = key
+    if not ENABLED or n_phi != 0 or not any(k[2] == mu_c and k[3] == g for k in TABLE_KEYS):
+        return None
+    with _LOCK:
+        if key not in _TABLES:
+            dx = math.log(10) / AZIMUTHAL_PER_DECADE
+            x_lo, x_hi = (math.log((1 - w) / w) for w in (OMEGA_RANGE[1], OMEGA_RANGE[0]))
+            x = x_lo + dx * np.arange(-3, math.ceil((x_hi - x_lo) / dx) + 4)
+            R, u = solve(1.0 / (1.0 + np.exp(x)), np.zeros(x.size))
+            _TABLES[key] = {"x0": float(x[0]), "dx": dx, "R": R, "u": u}
+        return _TABLES[key]
+
+
+def _azimuthal_lookup(tab: dict, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, u) of :func:`azimuthal_table` at albedos ω (in :data:`OMEGA_RANGE`): cubic in x."""
+    fx = (np.log((1.0 - omega) / omega) - tab["x0"]) / tab["dx"]
+    ix = np.floor(fx).astype(np.intp)
+    w = cubic_weights(fx - ix)
+    rows = ix[:, None] - 1 + np.arange(4)[None, :]
+    return (np.einsum("ea,eaij->eij", w, tab["R"][rows]), np.einsum("ea,eai->ei", w, tab["u"][rows]))
+
+
 def _agrees(data: dict, solve) -> bool:
     """Whether a table read from disk has this lattice's shape and, at three of its nodes solved afresh, the
     current solver's values (within float32 rounding): a file from another lattice or an older solver is
@@ -188,6 +221,8 @@ def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray,
     even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸). The 16 nodes of each element are gathered at once and
     weighted by one batched product in the table's float32 (rounding ~5e-8, the table's own; ~3× faster than
     sixteen float64 passes)."""
+    if "x0" in tab:  # an azimuth-averaged table (κ = 0 only)
+        return _azimuthal_lookup(tab, omega)
     x, y = _axes()
     fx = (np.log((1.0 - omega) / omega) - x[0]) / (x[1] - x[0])
     ix = np.floor(fx).astype(np.intp)

@@ -482,6 +482,8 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
             key = (q.n_mu, q.n_phi, mu_c, g_value)
             ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
             tab = halfspace_table.table(key, halfspace_solver(key))  # the default skin's g and face
+            if tab is None and q.n_phi == 0 and q.n_mu == TOTALS_MU[SETTINGS[0][1:3]]:  # its totals' solve
+                tab = halfspace_table.azimuthal_table(key, halfspace_solver(key))
             if tab is not None and semi:
                 new = _halfspace_from_table(tab, kj, sj, ssj, ops, streaming, q)
             elif tab is not None:
