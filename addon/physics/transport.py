@@ -930,30 +930,37 @@ def converged_totals(stack: Stack, c: int, n_mu: int) -> tuple[float, float]:
             float(tt[0]) + coll)
 
 
-def _totals_scales(stack: Stack, c: int, ms0: float, tt0: float, coll: float, r_coll: float, tolerance: float
-                   ) -> tuple[float, float] | None:
-    """(ρ_R, ρ_T): the factors that make this setting's multiply scattered spectra (k = 0 values ``ms0``, ``tt0``)
-    integrate to :func:`converged_totals`; None where either lies outside :data:`SCALE_RANGE`."""
+def _all_totals_scales(stack: Stack, tolerance: float) -> list[tuple[float, float] | None]:
+    """Per channel (ρ_R, ρ_T): the factors that make this setting's multiply scattered spectra (their k = 0 values)
+    integrate to :func:`converged_totals`; None where either lies outside :data:`SCALE_RANGE`. Both solves' k = 0
+    must be solved already (:func:`transport_spectra` solves them first); the single scattering of every channel
+    is integrated in one pass."""
     n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
-    R, T = converged_totals(stack, c, TOTALS_MU[(n_mu, n_phi)])
-    want_r = R - _single_scattering_total(stack, c, legendre_order(n_mu, n_phi)) - r_coll
-    want_t = T - coll
-    scales = []
-    for want, have in ((want_r, ms0), (want_t, tt0)):
-        if abs(want - have) <= 1e-12:
-            scales.append(1.0)
-        elif have > 0 and SCALE_RANGE[0] <= want / have <= SCALE_RANGE[1]:
-            scales.append(want / have)
-        else:
-            return None
-    return scales[0], scales[1]
+    n_tot = TOTALS_MU[(n_mu, n_phi)]
+    ss_setting = _single_scattering_totals(stack, legendre_order(n_mu, n_phi))
+    ss_converged = _single_scattering_totals(stack, legendre_order(n_tot, 0))
+    out = []
+    for c in range(stack.n_channels):
+        ms0, tt0, coll, r_coll = _k0(stack, c, n_mu, n_phi)
+        ms, tt, coll_tot, r_coll_tot = _channel(stack, c, (0.0,), n_tot, 0)
+        want_r = float(ms[0]) + ss_converged[c] + r_coll_tot - ss_setting[c] - r_coll  # converged R less the rest
+        want_t = float(tt[0]) + coll_tot - coll
+        scales = []
+        for want, have in ((want_r, ms0), (want_t, tt0)):
+            if abs(want - have) <= 1e-12:
+                scales.append(1.0)
+            elif have > 0 and SCALE_RANGE[0] <= want / have <= SCALE_RANGE[1]:
+                scales.append(want / have)
+            else:
+                break
+        out.append((scales[0], scales[1]) if len(scales) == 2 else None)
+    return out
 
 
 def totals_note(stack: Stack, tolerance: float) -> str | None:
-    """What the profile should say where a channel keeps its own setting's totals (:func:`_totals_scales`)."""
+    """What the profile should say where a channel keeps its own setting's totals (:func:`_all_totals_scales`)."""
     n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
-    off = [c for c in range(stack.n_channels)
-           if _totals_scales(stack, c, *_k0(stack, c, n_mu, n_phi), tolerance) is None]
+    off = [c for c, scales in enumerate(_all_totals_scales(stack, tolerance)) if scales is None]
     if not off:
         return None
     return (f"transport: {len(off)} channel(s) keep the totals of their {n_mu} × {n_phi} directions (scaling the "
@@ -977,10 +984,10 @@ def angular_error_estimate(stack: Stack, tolerance: float) -> float:
     n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
     n_tot = TOTALS_MU[(n_mu, n_phi)]
     worst = 0.0
-    for c in range(stack.n_channels):
+    for c, scales in enumerate(_all_totals_scales(stack, tolerance)):
         ms0, tt0, coll, r_coll = _k0(stack, c, n_mu, n_phi)
         fine = converged_totals(stack, c, 2 * n_tot)[0]
-        if _totals_scales(stack, c, ms0, tt0, coll, r_coll, tolerance) is None:
+        if scales is None:
             have = ms0 + _single_scattering_total(stack, c, legendre_order(n_mu, n_phi)) + r_coll
         else:
             have = converged_totals(stack, c, n_tot)[0]
@@ -1076,15 +1083,15 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     requests = [(c, (0.0,)) for c in range(C)] + [(c, tuple(kcs[c][1:])) for c in range(C) if kcs[c].size > 1]
     _channels(stack, requests, n_mu, n_phi)
     _channels(stack, [(c, (0.0,)) for c in range(C)], TOTALS_MU[(n_mu, n_phi)], 0)
-    for order in (legendre_order(n_mu, n_phi), legendre_order(TOTALS_MU[(n_mu, n_phi)], 0)):
-        _single_scattering_totals(stack, order)  # every channel's, in one pass, for the totals' scales below
+
+    all_scales = _all_totals_scales(stack, tolerance)
 
     def solve(c: int):
         ms, tt, coll_c, r_coll_c = _channel(stack, c, (0.0,), n_mu, n_phi)
         if kcs[c].size > 1:
             rest = _channel(stack, c, tuple(kcs[c][1:]), n_mu, n_phi)
             ms, tt = np.concatenate([ms, rest[0]]), np.concatenate([tt, rest[1]])
-        scales = _totals_scales(stack, c, float(ms[0]), float(tt[0]), coll_c, r_coll_c, tolerance)
+        scales = all_scales[c]
         if scales is not None:  # the totals of the converged azimuth-averaged solve; this setting gives the shape
             ms, tt = ms * scales[0], tt * scales[1]
         return ms, tt, coll_c, r_coll_c
