@@ -429,9 +429,11 @@ SS_TABLE_RANGE = (1e-6, 59.5)
 SS_NEAR_FIELD, SS_NEAR_PER_DECADE = 1e-3, 8
 
 
-#: :func:`_single_scattering_tables` by their layer (the most recent SS_TABLES_KEPT).
+#: :func:`_single_scattering_tables` by their layer (the most recent SS_TABLES_KEPT); one lock for both memos of
+#: single scattering (these tables, :func:`single_scattering_totals`' values).
 SS_TABLES_KEPT = 256
 _SS_TABLES: OrderedDict = OrderedDict()
+_SS_LOCK = threading.Lock()
 
 
 def _table_runs(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float, sigma_t: float | None,
@@ -457,7 +459,7 @@ def _single_scattering_tables(layers: list[tuple]) -> list:
     :data:`SS_TAU_RANGE`) are read from the dimensionless rows together, one vectorised pass per face
     (:func:`_dimensionless_ln_xfs`); the others are integrated at their nodes."""
     keys = [tuple(args) for args in layers]
-    with _SS_TOTALS_LOCK:
+    with _SS_LOCK:
         found = {key: _SS_TABLES[key] for key in keys if key in _SS_TABLES}
     todo = [key for key in dict.fromkeys(keys) if key not in found]
     runs_of = {key: _table_runs(*key) for key in todo}
@@ -490,7 +492,7 @@ def _single_scattering_tables(layers: list[tuple]) -> list:
                 continue
             ln_rf = np.log(np.exp(x) * f)
         made[key] = UniformRuns.on(runs, ln_rf)
-    with _SS_TOTALS_LOCK:
+    with _SS_LOCK:
         for key, table in made.items():
             _SS_TABLES[key] = found[key] = table
         while len(_SS_TABLES) > SS_TABLES_KEPT:
@@ -500,7 +502,7 @@ def _single_scattering_tables(layers: list[tuple]) -> list:
 
 def clear_single_scattering_tables() -> None:
     """Forget :func:`_single_scattering_tables`' tables (the bench's cold timings)."""
-    with _SS_TOTALS_LOCK:
+    with _SS_LOCK:
         _SS_TABLES.clear()
 
 
@@ -638,7 +640,6 @@ def single_scattering_total(sigma_a: float, sigma_s: float, g: float, eta: float
 #: Results of :func:`single_scattering_totals` by their layer (the most recent SS_TOTALS_KEPT).
 SS_TOTALS_KEPT = 4096
 _SS_TOTALS: OrderedDict = OrderedDict()
-_SS_TOTALS_LOCK = threading.Lock()
 
 
 def single_scattering_totals(layers: list[tuple]) -> np.ndarray:
@@ -650,7 +651,7 @@ def single_scattering_totals(layers: list[tuple]) -> np.ndarray:
         sa, ss, g, eta, d, *rest = (float(x) if x is not None else None for x in args)
         st = rest[0] if rest and rest[0] is not None else sa + ss
         keys.append((sa, ss, g, eta, d, st, rest[1] if len(rest) > 1 else 0.0))
-    with _SS_TOTALS_LOCK:
+    with _SS_LOCK:
         found = {key: _SS_TOTALS[key] for key in keys if key in _SS_TOTALS}
     faces: dict = {}
     for key in dict.fromkeys(k for k in keys if k not in found):
@@ -674,7 +675,7 @@ def single_scattering_totals(layers: list[tuple]) -> np.ndarray:
             depth = -np.expm1(-a * d) / a  # 1/a for a half-space (d = inf)
             total += np.sum(2.0 * np.pi * ss * phase * out * depth * w_mu, axis=1)
         total = np.where(live[:, 0], total, 0.0)
-        with _SS_TOTALS_LOCK:
+        with _SS_LOCK:
             for key, value in zip(members, total.tolist()):
                 _SS_TOTALS[key] = found[key] = value
             while len(_SS_TOTALS) > SS_TOTALS_KEPT:
@@ -684,5 +685,5 @@ def single_scattering_totals(layers: list[tuple]) -> np.ndarray:
 
 def clear_single_scattering_totals() -> None:
     """Forget :func:`single_scattering_totals`' results (the bench's cold timings)."""
-    with _SS_TOTALS_LOCK:
+    with _SS_LOCK:
         _SS_TOTALS.clear()
