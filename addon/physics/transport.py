@@ -933,8 +933,8 @@ def converged_totals(stack: Stack, c: int, n_mu: int) -> tuple[float, float]:
 def _all_totals_scales(stack: Stack, tolerance: float) -> list[tuple[float, float] | None]:
     """Per channel (ρ_R, ρ_T): the factors that make this setting's multiply scattered spectra (their k = 0 values)
     integrate to :func:`converged_totals`; None where either lies outside :data:`SCALE_RANGE`. Both solves' k = 0
-    must be solved already (:func:`transport_spectra` solves them first); the single scattering of every channel
-    is integrated in one pass."""
+    come from the channel cache (:func:`transport_spectra` solves them first, in two batches; a channel missing
+    there is solved on its own); the single scattering of every channel is integrated in one pass."""
     n_mu, n_phi, _ = settings_for(tolerance, max_anisotropy(stack))
     n_tot = TOTALS_MU[(n_mu, n_phi)]
     ss_setting = _single_scattering_totals(stack, legendre_order(n_mu, n_phi))
