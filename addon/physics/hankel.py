@@ -58,6 +58,8 @@ def resample(f_grid: np.ndarray, f0: np.ndarray, grid: LogGrid, r_out: np.ndarra
     """
     r_out = np.asarray(r_out, dtype=float)
     out = np.zeros((f_grid.shape[0], r_out.size))
+    if not f_grid.any() and not np.any(f0):  # nothing there (a half-space's T): no spline through zeros
+        return out
     inside = (r_out >= grid.r[0]) & (r_out <= grid.r[-1])
     if inside.any():
         spline = CubicSpline(np.log(grid.r), f_grid, axis=-1)
