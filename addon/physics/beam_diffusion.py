@@ -549,16 +549,12 @@ def _dimensionless_row(g: float, eta: float, roughness: float, j: int) -> Unifor
     return UniformRuns.on(runs, values)
 
 
-def _dimensionless_ln_xf(g: float, eta: float, roughness: float, u: np.ndarray, v: float) -> np.ndarray | None:
-    """ln(X F) at u = ln(r/d) and v = ln τ from the four rows around v (cubic in ln τ, :func:`_dimensionless_row`);
-    None where a stencil meets a node the rows leave out. One query of :func:`_dimensionless_ln_xfs`."""
-    return _dimensionless_ln_xfs(g, eta, roughness, [(u, v)])[0]
-
-
 def _dimensionless_ln_xfs(g: float, eta: float, roughness: float, queries: list[tuple[np.ndarray, float]]) -> list:
-    """:func:`_dimensionless_ln_xf` of several queries (u, v) on one face: every row any of them needs evaluated once
-    at all their u (:func:`.lagrange.evaluate_runs`), each query the cubic blend of its four (the cubic of each point
-    is linear in the rows' values, so blending after evaluating equals evaluating the blend)."""
+    """ln(X F) at each query's u = ln(r/d) and v = ln τ, from the four rows around v (cubic in ln τ,
+    :func:`_dimensionless_row`); None for a query whose stencil meets a node the rows leave out. Every row any query
+    needs is evaluated once at all their u (:func:`.lagrange.evaluate_runs`), each query the cubic blend of its four
+    (the cubic of each point is linear in the rows' values, so blending after evaluating equals evaluating the
+    blend)."""
     last = int(round(math.log10(SS_TAU_RANGE[1] / SS_TAU_RANGE[0]) * SS_TAU_PER_DECADE))
     pos = [(v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0) for _, v in queries]
     first = [min(max(int(math.floor(p)), 1), last - 2) - 1 for p in pos]

@@ -52,16 +52,6 @@ class UniformRuns:
         starts = np.cumsum([0] + [m for _, _, m in runs])
         return cls([(a, h, values[i:i + m]) for (a, h, m), i in zip(runs, starts)])
 
-    @classmethod
-    def blend(cls, tables: list["UniformRuns"], weights: np.ndarray) -> "UniformRuns":
-        """The table Σ wₖ tablesₖ of tables on the same runs (interpolation across a family of tables: the cubic of
-        each point is linear in the values, so blending the values first gives the blend of the cubics)."""
-        out = cls.__new__(cls)
-        first = tables[0]
-        out.x0, out.h, out.n, out.offset, out.ends = first.x0, first.h, first.n, first.offset, first.ends
-        out.values = np.asarray(weights, dtype=float) @ np.stack([t.values for t in tables])
-        return out
-
     @property
     def start(self) -> float:
         return float(self.x0[0])

@@ -404,11 +404,11 @@ def low_frequency_nodes(sigma_t: float, thickness_mm: float) -> np.ndarray:
     return np.append(x, top)
 
 
-def _low_frequency_weights(nodes: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(a, b) (K, LOW_NODES): the Lagrange weights at ``k`` of the Chebyshev nodes +x_p and −x_p (b₀ = 0: k = 0 is
-    one node), so that f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S. Barycentric, with the Chebyshev points' own
-    weights (−1)^j sin((2j + 1)π/2n) (Berrut & Trefethen 2004, eq. 5.1)."""
-    x = nodes[:-1]
+def _low_frequency_weights(x: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) (K, LOW_NODES): the Lagrange weights at ``k`` of the non-negative Chebyshev nodes x_p (0 first; the
+    first LOW_NODES of :func:`low_frequency_nodes`) and of −x_p (b₀ = 0: k = 0 is one node), so that
+    f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S. Barycentric, with the Chebyshev points' own weights
+    (−1)^j sin((2j + 1)π/2n) (Berrut & Trefethen 2004, eq. 5.1)."""
     P = x.size - 1
     n = 2 * P + 1
     full = np.concatenate([-x[:0:-1], x])  # −x_P … −x_1, 0, x_1 … x_P: the points cos((2j + 1)π/2n) descending
@@ -498,7 +498,7 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
         s = _mirror_signs(q.n_mu, q.n_phi)
         flip = np.outer(s, s).ravel()
         for m, xs in low.items():
-            a, b = _low_frequency_weights(np.array([*reach[m][1], reach[m][0]]), np.array(xs))
+            a, b = _low_frequency_weights(np.array(reach[m][1]), np.array(xs))
             at = [nodes_of[m][n] for n in reach[m][1]]
             R, T = (np.concatenate([r[j] for r in at]).reshape(len(at), -1) for j in (0, 1))  # the nodes' (P, N²)
             u, d = (np.concatenate([r[j] for r in at]) for j in (2, 3))

@@ -115,8 +115,9 @@ def interactive_rows(reps: int, say: Callable[[str], None]) -> list[dict]:
     re-solved), a bake (both engines, both random-walk methods searched) and its cost beyond its profile
     (``beyond_profile_ms``: the bake's time less its own target profile's, in the same call; also
     ``beyond_separate_profile_ms``, less a separate cold profile's), and the melanin × hemoglobin lookups. Cold: caches cleared and every call an epidermis 1 nm thicker than the
-    last; the tables that do not depend on the skin (the half-space table, the single-scattering rows in
-    dimensionless variables) stay, as they do in use."""
+    last; what does not depend on the skin's values stays, as it does in use: the half-space tables (and the
+    totals' azimuth-averaged one), the single-scattering rows in dimensionless variables, the quadrature's phase
+    matrices, the splines' bases on the fixed frequency lattice."""
     from ..bake.bake import bake
     from ..bake.lookup import DEFAULT_POINTS, DEFAULT_SPAN, build_lookups
     from ..physics.models import BEST_MODEL
