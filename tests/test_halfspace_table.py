@@ -58,15 +58,19 @@ def test_profiles_with_the_table_equal_direct_ones(preset, melanin_factor, monke
     r = 1.8 m (R(r) negative there, 37 % more light in green's clamped profile than its total)."""
     skin = load_library("/nonexistent").get(preset).skin
     skin = skin.replace(melanin=skin.melanin * melanin_factor)
-    out = {}
+    out, on_a = {}, None
     for enabled in (False, True):
         monkeypatch.setattr(ht, "ENABLED", enabled)
         get_model("transport").clear_caches()
         out[enabled] = skin_profile(skin, model="transport", roughness=DEFAULT_ROUGHNESS)[0]
+        if enabled:  # the same radii as the direct profile's (each picks its own extent from its own tail)
+            on_a = skin_profile(skin, out[False].r_mm, model="transport", roughness=DEFAULT_ROUGHNESS)[0]
     get_model("transport").clear_caches()
-    a, b = out[False], out[True]
+    a, b = out[False], on_a
     assert np.allclose(b.R_total, a.R_total, rtol=1e-6, atol=0)
-    assert not b.warnings and np.array_equal(a.r_mm, b.r_mm)
+    # the default grid ends where the tail's energy has settled to the tolerance, a threshold that the table's
+    # ~1e-5 can move by a step: the two extents agree within a few %
+    assert not out[True].warnings and out[True].r_mm[-1] == pytest.approx(a.r_mm[-1], rel=0.05)
     keep = a.R > 1e-6 * a.R.max(axis=1, keepdims=True)
     assert np.max(np.abs(b.R[keep] / a.R[keep] - 1.0)) < 1e-4
 

@@ -680,3 +680,54 @@ def test_low_frequency_interpolation_keeps_the_skin_profile():
         keep = (r[None, :] >= 0.05) & (off.R > level * ref)
         assert np.max(np.abs(on.R[keep] / off.R[keep] - 1)) < bound
     assert np.array_equal(on.R_total, off.R_total)
+
+
+@pytest.mark.parametrize("n_mu", [4, 6, 8])
+@pytest.mark.parametrize("roughness", [0.2, 0.4, 0.7])
+def test_rough_face_reproduces_the_escape_moments(n_mu, roughness):
+    """A rough face's discrete escape 1 − F_i lets out, on each interval of the polar rule, the exact flux of
+    radiance linear in μ: Σ w_i μ_i^p (1 − F_i) = ∫ μ^p (1 − F(μ)) dμ for p = 1 (and p = 2 where no node is held at
+    a bound), the integral by 400 Gauss nodes of the rough internal reflectance itself (to 1e-3; the pointwise values
+    were up to 50 % off in the escape of [0, μ_c] at 4 nodes); every F_i in [0, 1]; a
+    smooth face keeps Fresnel's value at each node."""
+    mu_c = (tr.critical_cosine(1.4),)
+    F, F0 = tr._rough_face_reflectance(n_mu, mu_c, 1.4, roughness)
+    assert np.all((F >= 0.0) & (F <= 1.0))
+    assert F0 == pytest.approx(float(rough_internal_reflectances(1.4, roughness, np.array([1.0]))[0]), rel=1e-12)
+    x, w = np.polynomial.legendre.leggauss(400)
+    at = 0
+    for lo, hi, mu, wmu in tr.mu_intervals(n_mu, mu_c):
+        e = 1.0 - F[at:at + mu.size]
+        at += mu.size
+        xs, ws = lo + 0.5 * (hi - lo) * (x + 1.0), 0.5 * (hi - lo) * w
+        escape = 1.0 - rough_internal_reflectances(1.4, roughness, xs)
+        held = (e <= 0.0) | (e >= 1.0)
+        for p in (1, 2):
+            if p == 2 and (held.any() or mu.size < 2):
+                continue
+            # to 1e-3: the rough reflectance is itself a 96-node integral over facets, its moments converge to ~1e-4
+            assert np.sum(wmu * mu**p * e) == pytest.approx(np.sum(ws * xs**p * escape), rel=1e-3, abs=1e-9)
+    q = tr.quadrature(n_mu, 6, mu_c)
+    smooth = tr._face(n_mu, 6, mu_c, 1.4, 0.0)[3]
+    assert np.allclose(smooth, (1.0 - tr.fresnel_unpolarised(q.mu, 1.4)) * q.mu * q.w, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("name,lam", [("fitzpatrick_iii", (700.0, 740.0, 780.0)), ("fitzpatrick_i", (420.0, 460.0))])
+def test_rough_face_profile_against_the_finest_setting(name, lam):
+    """Issue #13's accuracy bar under the product's own surface (GGX roughness 0.4): the default setting's R(r)
+    within 2 % of the finest setting's (8 × 10 directions, 24 frequencies per decade) from 2ℓ of the dermis out to
+    where R falls to 10⁻⁴ of R(0.05 mm), totals within 0.5 %. With each node's rough reflectance taken as it is
+    (before the escape moments were matched) these were 3.3 % off in the red of fitzpatrick_iii and in the blue of
+    fitzpatrick_i; measured now ≤ 1.3 %."""
+    from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS
+
+    stack = skin_stack(load_library().get(name).skin, lam, roughness=DEFAULT_ROUGHNESS)
+    r = np.concatenate([[0.0], np.geomspace(0.01, 20.0, 150)])
+    default = compute_profile(stack, r, model="transport")
+    finest = compute_profile(stack, r, model="transport", tolerance=1e-10)
+    ell = np.array([float(x) for x in stack.layers[-1].mean_free_path])
+    near = finest.R[:, np.searchsorted(r, 0.05)][:, None]
+    keep = (r[None, :] >= 2 * ell[:, None]) & (finest.R > 1e-4 * near)
+    assert keep.sum() > 20 * len(lam)  # the comparison covers the tail
+    assert np.max(np.abs(default.R[keep] / finest.R[keep] - 1)) < 0.02
+    assert np.allclose(default.R_total, finest.R_total, rtol=5e-3)

@@ -71,7 +71,8 @@ from .layers import Layer, Stack
 #: at which the transport is solved, a degree-7 spline in ln k between (:func:`spectrum_interpolant`)): the first row
 #: whose floor is ≤ the requested tolerance. The totals come from :func:`converged_totals` at every row; against
 #: 8 × 10 on fitzpatrick_i/iii/vi at 21 wavelengths (README "Physics", transport) 4 × 6 shapes R(r) within 1.1 %
-#: from 0.05 mm to 2ℓ of the dermis and 1 % beyond, 6 × 8 within 1 % (~3.5× the time), 8 × 10 ~26×.
+#: from 0.05 mm to 2ℓ of the dermis and 1 % beyond, 6 × 8 within 1 % (~3.5× the time), 8 × 10 ~26×; under the
+#: skin's rough face (roughness 0.4) 4 × 6 is within 1.7 % from 2ℓ out (:func:`_rough_face_reflectance`).
 #: The default row's 8 per decade: against 32 per decade on every lattice node (all six Fitzpatrick presets, 21
 #: wavelengths) R(r) within 0.24 % from 0.05 mm out where R is above 10⁻³ of R(0.05 mm) and within 0.85 % down to
 #: 10⁻⁵, with 30 solves per wavelength where 16 per decade and a cubic spline took 56 for 0.15 % and 0.83 %
@@ -109,6 +110,26 @@ def _splits(mu_c) -> tuple[float, ...]:
     return tuple(sorted({float(m) for m in values if 0.0 < float(m) < 1.0}))
 
 
+def mu_intervals(n_mu: int, mu_c: float | tuple[float, ...] = 0.0
+                 ) -> tuple[tuple[float, float, np.ndarray, np.ndarray], ...]:
+    """The polar rule of :func:`quadrature` as its Gauss rules between the critical cosines: (lo, hi, nodes,
+    weights) per interval of [0, 1], ascending (one interval where there is no split or too few nodes)."""
+    splits = _splits(mu_c)
+    if not (splits and n_mu >= len(splits) + 1):
+        x, w = np.polynomial.legendre.leggauss(n_mu)
+        return ((0.0, 1.0, 0.5 * (x + 1.0), 0.5 * w),)
+    edges = (0.0, *splits, 1.0)
+    parts = len(edges) - 1
+    counts = [n_mu // parts] * parts
+    for j in range(n_mu - sum(counts)):
+        counts[-1 - j] += 1
+    out = []
+    for lo, hi, n in zip(edges[:-1], edges[1:], counts):
+        x, w = np.polynomial.legendre.leggauss(n)
+        out.append((lo, hi, lo + 0.5 * (hi - lo) * (x + 1.0), 0.5 * (hi - lo) * w))
+    return tuple(out)
+
+
 @lru_cache(maxsize=32)
 def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> Quadrature:
     """Double-Gauss μ × midpoint φ on [0, π] (each node stands for ±φ); ``n_phi`` 0: the azimuthal average only
@@ -119,22 +140,7 @@ def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> 
     kink of a Fresnel factor falls between nodes (as Prahl's adding-doubling does at its one face): one split
     gives N_μ/2 nodes on each side, two give N_μ/3 each (the rest to the intervals nearest the normal).
     """
-    splits = _splits(mu_c)
-    if splits and n_mu >= len(splits) + 1:
-        edges = (0.0, *splits, 1.0)
-        parts = len(edges) - 1
-        counts = [n_mu // parts] * parts
-        for j in range(n_mu - sum(counts)):
-            counts[-1 - j] += 1
-        mus, ws = [], []
-        for lo, hi, n in zip(edges[:-1], edges[1:], counts):
-            x, w = np.polynomial.legendre.leggauss(n)
-            mus.append(lo + 0.5 * (hi - lo) * (x + 1.0))
-            ws.append(0.5 * (hi - lo) * w)
-        mu, wmu = np.concatenate(mus), np.concatenate(ws)
-    else:
-        x, wx = np.polynomial.legendre.leggauss(n_mu)
-        mu, wmu = 0.5 * (x + 1.0), 0.5 * wx
+    mu, wmu = (np.concatenate(parts) for parts in zip(*((x, w) for _, _, x, w in mu_intervals(n_mu, mu_c))))
     if n_phi == 0:  # the azimuthal average (m = 0): one node per μ standing for the whole circle (k = 0 only)
         return Quadrature(mu, np.zeros_like(mu), 2.0 * np.pi * wmu, np.full_like(mu, 0.5 * np.pi), n_mu, 0)
     phi = (np.arange(n_phi) + 0.5) * np.pi / n_phi
@@ -628,20 +634,70 @@ def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, ro
     """(Fresnel reflection operator, flux leaving per unit radiance — real basis —, F at normal incidence, flux
     leaving per direction) of a face of relative index η on that quadrature (cached). ``roughness`` > 0: a rough
     (GGX) face, each direction reflected back with the rough surface's internal reflectance
-    (:func:`.fresnel.rough_internal_reflectance`) into its mirror direction (the spread of the reflected light
-    over directions is left out)."""
+    (:func:`.fresnel.rough_internal_reflectance`, moment-matched to the rule: :func:`_rough_face_reflectance`) into
+    its mirror direction (the spread of the reflected light over directions is left out)."""
     q, V = quadrature(n_mu, n_phi, mu_c), real_basis(n_mu, n_phi)
     if roughness > 0.0:
-        from .fresnel import rough_internal_reflectances
-
-        nodes, back = np.unique(np.append(q.mu, 1.0), return_inverse=True)  # each distinct cosine once
-        values = rough_internal_reflectances(eta, roughness, nodes)[back]
-        F, F0 = values[:-1], float(values[-1])
+        F, F0 = _rough_face_reflectance(n_mu, mu_c, eta, roughness)
+        F = np.repeat(F, max(n_phi, 1))  # each polar node's value in all its azimuths (quadrature's order)
     else:
         F = fresnel_unpolarised(q.mu, eta)
         F0 = float(fresnel_unpolarised(np.array([1.0]), eta)[0])
     leave = (1.0 - F) * q.mu * q.w  # flux through the face per unit radiance in each direction
     return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
+
+
+#: Half-range moments ∫ μ^p (1 − F(μ)) dμ, p = 1 … ROUGH_FACE_MOMENTS, that a rough face's discrete escape reproduces
+#: on each interval of the polar rule (:func:`_rough_face_reflectance`), and the Gauss nodes per interval that
+#: integrate them.
+ROUGH_FACE_MOMENTS, ROUGH_FACE_NODES = 2, 64
+
+
+def _rough_face_reflectance(n_mu: int, mu_c, eta: float, roughness: float) -> tuple[np.ndarray, float]:
+    """(F at each polar node of :func:`quadrature` (N_μ,), F at normal incidence) of a rough (GGX) face seen from
+    inside: the rough internal reflectance at each node, changed as little as possible (least squares) so that on
+    each interval of the rule the nodes' escape e_i = 1 − F_i reproduces the exact half-range moments
+
+        Σ_i w_i μ_i^p e_i = ∫ μ^p (1 − F(μ)) dμ,   p = 1, 2,
+
+    i.e. the flux the face lets out of radiance that is linear in μ — the diffusive light whose boundary condition
+    (the extrapolation length, from these two moments) shapes R(r) far from the entry point. A smooth face's
+    escape is 0 beyond the critical angle and smooth before it, where the Gauss nodes integrate it already; a
+    rough face's rises steeply through the critical cosine, and two nodes there mis-integrated it (the first moment
+    of [0, μ_c] 0.0240 for 0.0320 at roughness 0.4): fitzpatrick_i/iii/vi under roughness 0.4, 4 × 6 directions,
+    R(r) was 2.2–3.9 % off the converged 8 × 10 from 2ℓ of the dermis out (to 10⁻³…10⁻⁵ of R(0.05 mm)), 0.9–1.7 %
+    with the moments matched (a smooth face: 0.65–1.06 %); totals move < 1e-4. A node whose escape would leave [0, 1] is held at the bound and the others match the first moments
+    they can (fitzpatrick's default face at 4 × 6: the grazing node of [0, μ_c] lets nothing out, the other all of
+    the interval's flux)."""
+    from .fresnel import rough_internal_reflectances
+
+    x, w = np.polynomial.legendre.leggauss(ROUGH_FACE_NODES)
+    rows = mu_intervals(n_mu, mu_c)
+    fine = [lo + 0.5 * (hi - lo) * (x + 1.0) for lo, hi, _, _ in rows]
+    nodes = np.concatenate([mu for _, _, mu, _ in rows])
+    values = rough_internal_reflectances(eta, roughness, np.concatenate([nodes, *fine, [1.0]]))
+    F_nodes, F_fine = values[:nodes.size], values[nodes.size:-1].reshape(len(rows), -1)
+    out, at = [], 0
+    for (lo, hi, mu, wmu), xs, F_x in zip(rows, fine, F_fine):
+        e = 1.0 - F_nodes[at:at + mu.size]
+        at += mu.size
+        powers = np.arange(1, min(mu.size, ROUGH_FACE_MOMENTS) + 1)[:, None]
+        A = wmu[None, :] * mu[None, :] ** powers
+        exact = (0.5 * (hi - lo) * w[None, :] * xs[None, :] ** powers * (1.0 - F_x)[None, :]).sum(axis=1)
+        free = np.ones(mu.size, dtype=bool)
+        for _ in range(mu.size):  # a node whose escape would leave [0, 1] is held there, the rest matched again
+            k = min(int(free.sum()), powers.size)
+            B = A[:k][:, free]
+            e[free] += B.T @ np.linalg.solve(B @ B.T, exact[:k] - A[:k] @ e)
+            off = free & ((e < 0.0) | (e > 1.0))
+            if not off.any():
+                break
+            e[off] = np.clip(e[off], 0.0, 1.0)
+            free &= ~off
+            if not free.any():
+                break
+        out.append(1.0 - e)
+    return np.concatenate(out), float(values[-1])
 
 
 def _add(a: Interior, b: Interior) -> Interior:
