@@ -687,9 +687,9 @@ def test_low_frequency_interpolation_keeps_the_skin_profile():
 def test_rough_face_reproduces_the_escape_moments(n_mu, roughness):
     """A rough face's discrete escape 1 − F_i lets out, on each interval of the polar rule, the exact flux of
     radiance linear in μ: Σ w_i μ_i^p (1 − F_i) = ∫ μ^p (1 − F(μ)) dμ for p = 1 (and p = 2 where no node is held at
-    a bound), the integral by 400 Gauss nodes of the rough internal reflectance itself (to 1e-3; the pointwise values
-    were up to 50 % off in the escape of [0, μ_c] at 4 nodes); every F_i in [0, 1]; a
-    smooth face keeps Fresnel's value at each node."""
+    a bound), the integral by 400 Gauss nodes of the rough internal reflectance itself (to 1e-3; the pointwise
+    values gave 0.0240 for the 0.0320 of [0, μ_c] at 4 nodes, roughness 0.4); every F_i in [0, 1]; a smooth face
+    keeps Fresnel's value at each node."""
     mu_c = (tr.critical_cosine(1.4),)
     F, F0 = tr._rough_face_reflectance(n_mu, mu_c, 1.4, roughness)
     assert np.all((F >= 0.0) & (F <= 1.0))
@@ -718,7 +718,7 @@ def test_rough_face_profile_against_the_finest_setting(name, lam):
     within 2 % of the finest setting's (8 × 10 directions, 24 frequencies per decade) from 2ℓ of the dermis out to
     where R falls to 10⁻⁴ of R(0.05 mm), totals within 0.5 %. With each node's rough reflectance taken as it is
     (before the escape moments were matched) these were 3.3 % off in the red of fitzpatrick_iii and in the blue of
-    fitzpatrick_i; measured now ≤ 1.3 %."""
+    fitzpatrick_i; measured now 0.8 % and 1.0 %."""
     from multilayer_skin.addon.skin.presets import DEFAULT_ROUGHNESS
 
     stack = skin_stack(load_library().get(name).skin, lam, roughness=DEFAULT_ROUGHNESS)

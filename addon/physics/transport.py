@@ -647,9 +647,9 @@ def _face(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...], eta: float, ro
     return to_real(np.diag(F).astype(complex)[None], V)[0], (leave @ V).real, F0, leave
 
 
-#: Half-range moments ∫ μ^p (1 − F(μ)) dμ, p = 1 … ROUGH_FACE_MOMENTS, that a rough face's discrete escape reproduces
-#: on each interval of the polar rule (:func:`_rough_face_reflectance`), and the Gauss nodes per interval that
-#: integrate them.
+#: Half-range moments ∫ μ^p (1 − F(μ)) dμ, p = 1 … ROUGH_FACE_MOMENTS, that a rough face's discrete escape
+#: reproduces on each interval of the polar rule (:func:`_rough_face_reflectance`), and the Gauss nodes per interval
+#: that integrate them.
 ROUGH_FACE_MOMENTS, ROUGH_FACE_NODES = 2, 64
 
 
@@ -666,9 +666,9 @@ def _rough_face_reflectance(n_mu: int, mu_c, eta: float, roughness: float) -> tu
     rough face's rises steeply through the critical cosine, and two nodes there mis-integrated it (the first moment
     of [0, μ_c] 0.0240 for 0.0320 at roughness 0.4): fitzpatrick_i/iii/vi under roughness 0.4, 4 × 6 directions,
     R(r) was 2.2–3.9 % off the converged 8 × 10 from 2ℓ of the dermis out (to 10⁻³…10⁻⁵ of R(0.05 mm)), 0.9–1.7 %
-    with the moments matched (a smooth face: 0.65–1.06 %); totals move < 1e-4. A node whose escape would leave [0, 1] is held at the bound and the others match the first moments
-    they can (fitzpatrick's default face at 4 × 6: the grazing node of [0, μ_c] lets nothing out, the other all of
-    the interval's flux)."""
+    with the moments matched (a smooth face: 0.65–1.06 %); totals move < 1e-4. A node whose escape would leave
+    [0, 1] is held at the bound and the others match the first moments they can (the skin's face at 4 × 6: the
+    grazing node of [0, μ_c] lets nothing out, the other the interval's whole first moment)."""
     from .fresnel import rough_internal_reflectances
 
     x, w = np.polynomial.legendre.leggauss(ROUGH_FACE_NODES)
