@@ -165,6 +165,24 @@ def test_near_field_against_monte_carlo(name, lam, g):
     assert np.all(err < tol), (err, tol)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name,lam,g", [("fitzpatrick_ii", 650.0, 0.0), ("fitzpatrick_v", 550.0, 0.8)])
+def test_near_field_against_monte_carlo_under_the_rough_face(name, lam, g):
+    """The same bar under the skin's own surface (GGX roughness 0.4, which the Monte Carlo samples facet by facet
+    and transport models per direction, :func:`.transport._rough_face_reflectance`): within 10 % at 0.1 mm and 5 %
+    from 0.2 mm to 1 mm (+ 3 s.e.), totals within 1 %. Measured: +1.5/−1.3/−2.6/−1.4 % and +0.6/−1.2/+1.9/+1.1 %,
+    totals −0.01 % and +0.24 %."""
+    stack, _, _ = _mc_case(name, lam, g, 64)
+    stack = replace(stack, roughness=0.4)
+    r = np.array([0.1, 0.2, 0.5, 1.0])
+    mc = simulate_stack(stack, 400_000, r, seed=21)
+    prof = compute_profile(stack, r, model="transport")
+    err = np.abs(prof.R[0] / mc.R[0] - 1)
+    tol = np.array([0.10, 0.05, 0.05, 0.05]) + 3 * mc.R_se[0] / mc.R[0]
+    assert np.all(err < tol), (err, tol)
+    assert abs(prof.R_total[0] / mc.R_total[0] - 1) < 0.01 + 3 * mc.R_total_se[0] / mc.R_total[0]
+
+
 def test_default_and_totals_consistent():
     assert BEST_MODEL == "transport"
     stack = skin_stack(load_library().get("fitzpatrick_iii").skin, (450.0, 550.0, 650.0))
