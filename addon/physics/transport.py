@@ -116,18 +116,19 @@ def mu_intervals(n_mu: int, mu_c: float | tuple[float, ...] = 0.0
     weights) per interval of [0, 1], ascending (one interval where there is no split or too few nodes)."""
     splits = _splits(mu_c)
     if not (splits and n_mu >= len(splits) + 1):
-        x, w = np.polynomial.legendre.leggauss(n_mu)
-        return ((0.0, 1.0, 0.5 * (x + 1.0), 0.5 * w),)
+        return ((0.0, 1.0, *_gauss_on(0.0, 1.0, n_mu)),)
     edges = (0.0, *splits, 1.0)
     parts = len(edges) - 1
     counts = [n_mu // parts] * parts
     for j in range(n_mu - sum(counts)):
         counts[-1 - j] += 1
-    out = []
-    for lo, hi, n in zip(edges[:-1], edges[1:], counts):
-        x, w = np.polynomial.legendre.leggauss(n)
-        out.append((lo, hi, lo + 0.5 * (hi - lo) * (x + 1.0), 0.5 * (hi - lo) * w))
-    return tuple(out)
+    return tuple((lo, hi, *_gauss_on(lo, hi, n)) for lo, hi, n in zip(edges[:-1], edges[1:], counts))
+
+
+def _gauss_on(lo: float, hi: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes, weights) of the n-point Gauss–Legendre rule on [lo, hi]."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return lo + 0.5 * (hi - lo) * (x + 1.0), 0.5 * (hi - lo) * w
 
 
 @lru_cache(maxsize=32)
@@ -140,7 +141,8 @@ def quadrature(n_mu: int, n_phi: int, mu_c: float | tuple[float, ...] = 0.0) -> 
     kink of a Fresnel factor falls between nodes (as Prahl's adding-doubling does at its one face): one split
     gives N_μ/2 nodes on each side, two give N_μ/3 each (the rest to the intervals nearest the normal).
     """
-    mu, wmu = (np.concatenate(parts) for parts in zip(*((x, w) for _, _, x, w in mu_intervals(n_mu, mu_c))))
+    rows = mu_intervals(n_mu, mu_c)
+    mu, wmu = np.concatenate([r[2] for r in rows]), np.concatenate([r[3] for r in rows])
     if n_phi == 0:  # the azimuthal average (m = 0): one node per μ standing for the whole circle (k = 0 only)
         return Quadrature(mu, np.zeros_like(mu), 2.0 * np.pi * wmu, np.full_like(mu, 0.5 * np.pi), n_mu, 0)
     phi = (np.arange(n_phi) + 0.5) * np.pi / n_phi
@@ -671,19 +673,18 @@ def _rough_face_reflectance(n_mu: int, mu_c, eta: float, roughness: float) -> tu
     grazing node of [0, μ_c] lets nothing out, the other the interval's whole first moment)."""
     from .fresnel import rough_internal_reflectances
 
-    x, w = np.polynomial.legendre.leggauss(ROUGH_FACE_NODES)
     rows = mu_intervals(n_mu, mu_c)
-    fine = [lo + 0.5 * (hi - lo) * (x + 1.0) for lo, hi, _, _ in rows]
+    fine = [_gauss_on(lo, hi, ROUGH_FACE_NODES) for lo, hi, _, _ in rows]
     nodes = np.concatenate([mu for _, _, mu, _ in rows])
-    values = rough_internal_reflectances(eta, roughness, np.concatenate([nodes, *fine, [1.0]]))
+    values = rough_internal_reflectances(eta, roughness, np.concatenate([nodes, *(xs for xs, _ in fine), [1.0]]))
     F_nodes, F_fine = values[:nodes.size], values[nodes.size:-1].reshape(len(rows), -1)
     out, at = [], 0
-    for (lo, hi, mu, wmu), xs, F_x in zip(rows, fine, F_fine):
+    for (_, _, mu, wmu), (xs, ws), F_x in zip(rows, fine, F_fine):
         e = 1.0 - F_nodes[at:at + mu.size]
         at += mu.size
         powers = np.arange(1, min(mu.size, ROUGH_FACE_MOMENTS) + 1)[:, None]
         A = wmu[None, :] * mu[None, :] ** powers
-        exact = (0.5 * (hi - lo) * w[None, :] * xs[None, :] ** powers * (1.0 - F_x)[None, :]).sum(axis=1)
+        exact = (ws[None, :] * xs[None, :] ** powers * (1.0 - F_x)[None, :]).sum(axis=1)
         free = np.ones(mu.size, dtype=bool)
         for _ in range(mu.size):  # a node whose escape would leave [0, 1] is held there, the rest matched again
             k = min(int(free.sum()), powers.size)
