@@ -413,16 +413,17 @@ def low_frequency_nodes(sigma_t: float, thickness_mm: float) -> np.ndarray:
 
 
 def _low_frequency_weights(x: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(a, b) (K, LOW_NODES): the Lagrange weights at ``k`` of the non-negative Chebyshev nodes x_p (0 first; the
-    first LOW_NODES of :func:`low_frequency_nodes`) and of −x_p (b₀ = 0: k = 0 is one node), so that
-    f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S. Barycentric, with the Chebyshev points' own weights
-    (−1)^j sin((2j + 1)π/2n) (Berrut & Trefethen 2004, eq. 5.1)."""
-    P = x.size - 1
+    """(a, b) (K, LOW_NODES): the Lagrange weights at ``k`` (K,) of the non-negative Chebyshev nodes x_p (0 first;
+    the first LOW_NODES of :func:`low_frequency_nodes`; (LOW_NODES,), or (K, LOW_NODES): each k its own medium's)
+    and of −x_p (b₀ = 0: k = 0 is one node), so that f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S. Barycentric, with
+    the Chebyshev points' own weights (−1)^j sin((2j + 1)π/2n) (Berrut & Trefethen 2004, eq. 5.1)."""
+    x = np.broadcast_to(x, (k.size, x.shape[-1]))
+    P = x.shape[1] - 1
     n = 2 * P + 1
-    full = np.concatenate([-x[:0:-1], x])  # −x_P … −x_1, 0, x_1 … x_P: the points cos((2j + 1)π/2n) descending
+    full = np.concatenate([-x[:, :0:-1], x], axis=1)  # −x_P … −x_1, 0, x_1 … x_P: cos((2j + 1)π/2n) descending
     j = np.arange(n)[::-1]
     w = (-1.0) ** j * np.sin((2 * j + 1) * np.pi / (2 * n))
-    lag = w[None, :] / (k[:, None] - full[None, :])
+    lag = w[None, :] / (k[:, None] - full)
     lag /= lag.sum(axis=1, keepdims=True)
     return lag[:, P:], np.concatenate([np.zeros((k.size, 1)), lag[:, P - 1::-1]], axis=1)
 
@@ -498,29 +499,57 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
                 new = _slab_from_table(tab, kj, sj, ssj, ops, streaming, q, thickness_mm)
             else:
                 new = _slab_elements(kj, sj, ssj, ops, streaming, q, thickness_mm)
-            with _LAYER_LOCK:  # each kept as a (1, …) view, so that a batch is one concatenation below
-                for j, (m, x) in enumerate(members):
-                    nodes_of[m][x] = (new.R[j:j + 1], None if semi else new.T[j:j + 1], new.u[j:j + 1],
-                                      None if semi else new.d[j:j + 1])
-    if low:
+            _keep(nodes_of, members, (new.R, None if semi else new.T, new.u, None if semi else new.d))
+    if low:  # every medium's interpolated frequencies in one pass
         s = _mirror_signs(q.n_mu, q.n_phi)
-        flip = np.outer(s, s).ravel()
-        for m, xs in low.items():
-            a, b = _low_frequency_weights(np.array(reach[m][1]), np.array(xs))
-            at = [nodes_of[m][n] for n in reach[m][1]]
-            R, T = (np.concatenate([r[j] for r in at]).reshape(len(at), -1) for j in (0, 1))  # the nodes' (P, N²)
-            u, d = (np.concatenate([r[j] for r in at]) for j in (2, 3))
-            R, T = ((a @ A + (b @ A) * flip).reshape(len(xs), s.size, s.size) for A in (R, T))
-            u, d = (a @ v + (b @ v) * s for v in (u, d))
-            with _LAYER_LOCK:
-                for j, x in enumerate(xs):
-                    nodes_of[m][x] = (R[j:j + 1], T[j:j + 1], u[j:j + 1], d[j:j + 1])
-    rows = [nodes_of[m][x] for m, x in zip(media, kk)]
-    R, u = np.concatenate([r[0] for r in rows]), np.concatenate([r[2] for r in rows])
+        flip = np.outer(s, s)
+        wanted = [(m, x) for m, xs in low.items() for x in xs]
+        which = np.repeat(np.arange(len(low)), [len(xs) for xs in low.values()])  # each one's medium
+        nodes = np.array([reach[m][1] for m in low])  # (media, LOW_NODES)
+        a, b = _low_frequency_weights(nodes[which], np.array([x for _, x in wanted]))
+        at = _gather([nodes_of[m][n] for m in low for n in reach[m][1]], 4)  # the nodes' operators
+        R, T, u, d = (A.reshape(len(low), LOW_NODES, *A.shape[1:])[which] for A in at)
+        R, T = (np.einsum("ep,epij->eij", a, A) + np.einsum("ep,epij->eij", b, A) * flip for A in (R, T))
+        u, d = (np.einsum("ep,epi->ei", a, v) + np.einsum("ep,epi->ei", b, v) * s for v in (u, d))
+        _keep(nodes_of, wanted, (R, T, u, d))
+    R, T, u, d = _gather([nodes_of[m][x] for m, x in zip(media, kk)], 2 if semi else 4)
     if semi:
         return Slab(R, np.zeros_like(R), u, np.zeros_like(u), np.zeros(k.size))
-    return Slab(R, np.concatenate([r[1] for r in rows]), u, np.concatenate([r[3] for r in rows]),
-                np.exp(-st * thickness_mm))
+    return Slab(R, T, u, d, np.exp(-st * thickness_mm))
+
+
+def _keep(nodes_of: dict, members: list, block: tuple) -> None:
+    """Remember the j-th element of ``block`` (R, T, u, d: (E, …) arrays, read-only from here on; T, d None for a
+    half-space) as medium m's operators at frequency x, for each (m, x) = members[j] (:func:`layer_slabs`)."""
+    for A in block:
+        if A is not None:
+            A.flags.writeable = False
+    with _LAYER_LOCK:
+        for j, (m, x) in enumerate(members):
+            nodes_of[m][x] = (block, j)
+
+
+def _gather(rows: list, fields: int) -> tuple:
+    """(R, T, u, d) (each (E, …), T and d None where ``fields`` is 2: a half-space) of the remembered elements
+    ``rows`` = [(block, j), …] (:func:`_keep`): one gather per block they come from; the block's own arrays where
+    the rows are all of one block in order (a layer solved in one batch)."""
+    blocks = {id(b): b for b, _ in rows}
+    names = [0, 2] if fields == 2 else [0, 1, 2, 3]
+    js = np.fromiter((j for _, j in rows), dtype=np.intp, count=len(rows))
+    if len(blocks) == 1:
+        block = next(iter(blocks.values()))
+        whole = js.size == block[0].shape[0] and np.array_equal(js, np.arange(js.size))
+        parts = [block[f] if whole else block[f][js] for f in names]
+    else:
+        index = {key: n for n, key in enumerate(blocks)}
+        which = np.fromiter((index[id(b)] for b, _ in rows), dtype=np.intp, count=len(rows))
+        first = next(iter(blocks.values()))
+        parts = [np.empty((js.size, *first[f].shape[1:])) for f in names]
+        for n, block in enumerate(blocks.values()):
+            sel = np.flatnonzero(which == n)
+            for out, f in zip(parts, names):
+                out[sel] = block[f][js[sel]]
+    return (parts[0], None, parts[1], None) if fields == 2 else tuple(parts)
 
 
 def _table_variables(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray
