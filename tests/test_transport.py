@@ -18,6 +18,7 @@ from multilayer_skin.addon.physics.models import BEST_MODEL, usable_model
 from multilayer_skin.addon.physics.profile import compute_profile, total_reflectance
 from multilayer_skin.addon.skin.parameters import skin_stack
 from multilayer_skin.addon.skin.presets import load_library
+from multilayer_skin.addon.skin.spectral_profile import ColourSettings
 from scipy import special
 from test_profile import HARD  # the same hard cases the multipole is held to
 
@@ -403,6 +404,68 @@ def test_slab_from_its_half_space_equals_the_eigenmode_slab(g):
         for a, b in zip(eig, prop):
             scale = np.abs(a).reshape(a.shape[0], -1).max(axis=1)
             assert np.all(np.abs(a - b).reshape(a.shape[0], -1).max(axis=1) <= tol * scale), tau
+
+
+@pytest.mark.parametrize("g", [0.0, 0.8])
+def test_a_slab_on_a_half_space_under_a_face_without_its_own_operators(g):
+    """Two ways to the light leaving a slab that lies on a half-space, under a face: adding the slab's R and T
+    (``slab_from_propagator``) onto the half-space and closing the rough face's loop (the adding route), and one
+    2N × 2N boundary-value solve in the slab's half-space form (``upward_under_face``). Over optical thickness
+    10⁻³ to 50, albedo 0.3 to 1 − 10⁻⁶, k from 0 to 10³ σt, a dermis of another medium below: equal within 1e-9 of
+    the largest entry."""
+    from multilayer_skin.addon.physics.discrete_ordinates import (halfspace_propagator, slab_from_propagator,
+                                                                  slab_operators, upward_under_face)
+    mu_c = (tr.critical_cosine(1.4),)
+    q = tr.quadrature(4, 6, mu_c)
+    S, B, b_down, b_up = tr._scattering_operators(tr._phases(4, 6, mu_c, g), q)
+    inv_mu, transverse = tr._streaming_of(q)
+    f = np.diag(tr._face(4, 6, mu_c, 1.4, 0.4)[0])
+
+    def medium(omega, kappa, st):
+        ss = omega * st
+        col = lambda x: x[:, None, None]  # noqa: E731
+        alpha = col(st) * inv_mu[None] - col(ss) * S[None] + col(kappa * st) * transverse[None]
+        return alpha, col(ss) * B[None], ss[:, None] * b_down[None], ss[:, None] * b_up[None]
+
+    omega = np.repeat([0.3, 0.9, 0.99, 1.0 - 1e-6], 5)
+    kappa = np.tile([0.0, 1e-3, 0.3, 10.0, 1e3], 4)
+    st = np.full(omega.size, 20.0)
+    alpha, beta, m_down, m_up = medium(omega, kappa, st)
+    R_inf, _, u_inf, _ = slab_operators(alpha, beta, m_down, m_up, st, math.inf)
+    st_b = np.full(omega.size, 12.0)  # the body: k is shared, so its κ = k / σt_b
+    R_b, _, u_b, _ = slab_operators(*medium(np.full(omega.size, 0.95), kappa * 20.0 / 12.0, st_b), st_b, math.inf)
+    for tau in (1e-3, 0.5, 2.0, 50.0):
+        d = tau / 20.0
+        G, down = halfspace_propagator(alpha, beta, m_down, st, R_inf, u_inf, d)
+        e = np.exp(-st * d)
+        slab = tr.Slab(*slab_from_propagator(R_inf, u_inf, G, down, st, d), e)
+        R_in, u_in = tr._cover(tr.Interior.of(slab), R_b, u_b)
+        adding = np.linalg.solve(np.eye(f.size)[None] - R_in * f[None, None, :], u_in[..., None])[..., 0]
+        direct = upward_under_face(R_inf, u_inf, G, down, e, R_b, u_b, f)
+        scale = np.abs(adding).max(axis=1)
+        assert np.all(np.abs(direct - adding).max(axis=1) <= 1e-9 * scale), tau
+
+
+@pytest.mark.parametrize("preset", ["fitzpatrick_iii", "fitzpatrick_vi"])
+def test_the_epidermis_in_half_space_form_gives_the_same_spectra(monkeypatch, preset):
+    """The default skin's epidermis above its low frequencies enters the stack in its half-space form
+    (``propagated_layer``, ``upward_under_face``); with that path switched off every element goes through the slab's
+    own operators and the adding. The stack's spectra agree within 1e-9 (21 wavelengths, 30 frequencies each, rough
+    face), and the half-space form did take about half of the elements (the point: 314 of 630)."""
+    stack = skin_stack(load_library().get(preset).skin, ColourSettings().wavelengths(), roughness=0.4)
+    k = np.concatenate([[0.0], np.geomspace(0.01, 1000.0, 29)])
+    chans, ks = np.repeat(np.arange(stack.n_channels), k.size), np.tile(k, stack.n_channels)
+    tr.clear_layer_cache()
+    taken = []
+    real = tr.propagated_layer
+    monkeypatch.setattr(tr, "propagated_layer", lambda *a: taken.append(real(*a)[0].size) or real(*a))
+    on = tr.stack_spectra_batch(stack, chans, ks, 4, 6)[0]
+    monkeypatch.setattr(tr, "propagated_layer", lambda *a: (np.zeros(0, dtype=np.intp), None))
+    tr.clear_layer_cache()
+    off = tr.stack_spectra_batch(stack, chans, ks, 4, 6)[0]
+    tr.clear_layer_cache()
+    assert taken[0] > 0.4 * ks.size
+    assert np.allclose(on, off, rtol=1e-9, atol=1e-12 * np.abs(off).max())
 
 
 def test_the_profile_says_where_its_near_field_is_resolved():

@@ -148,6 +148,15 @@ def slab_from_halfspace(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray,
     matrix exponential (:mod:`.expm`) and one inverse per element instead of the eigenproblem (fitzpatrick_iii's
     epidermis, 630 elements of 24 directions: 112 → 72 ms on one core, 61 → 40 ms on two, the table's lookup
     included)."""
+    G, down = halfspace_propagator(alpha, beta, m_down, sigma_t, R_inf, u_inf, thickness_mm)
+    return slab_from_propagator(R_inf, u_inf, G, down, sigma_t, thickness_mm)
+
+
+def halfspace_propagator(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray, sigma_t, R_inf: np.ndarray,
+                         u_inf: np.ndarray, thickness_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(G, L⁺(d)): the half-space's downward propagator G = e^{−(α − βR∞)d} (K, N, N) through the depth d (mm) and
+    the beam's diffuse downward radiance at d (K, N), from one exponential of the bordered matrix
+    (:func:`slab_from_halfspace`)."""
     K, N = alpha.shape[0], alpha.shape[-1]
     st = np.broadcast_to(np.asarray(sigma_t, dtype=float), (K,))
     M = np.zeros((K, N + 1, N + 1))
@@ -155,10 +164,52 @@ def slab_from_halfspace(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray,
     M[:, :N, N] = thickness_mm * (_mv(np.broadcast_to(beta, (K, N, N)), u_inf) + m_down)
     M[:, N, N] = -thickness_mm * st
     E = expm(M)
-    G, down = E[:, :N, :N], E[:, :N, N]  # e^{−Ad} and the beam's diffuse L⁺(d)
+    return E[:, :N, :N], E[:, :N, N]
+
+
+def slab_from_propagator(R_inf: np.ndarray, u_inf: np.ndarray, G: np.ndarray, down: np.ndarray, sigma_t,
+                         thickness_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(R, T, u, d) of the slab from its medium's half-space (R∞, u∞) and :func:`halfspace_propagator`'s (G, L⁺(d))
+    (:func:`slab_from_halfspace`)."""
+    K, N = G.shape[0], G.shape[-1]
+    st = np.broadcast_to(np.asarray(sigma_t, dtype=float), (K,))
     RG = R_inf @ G
     H_inv = np.linalg.inv(np.eye(N)[None] - RG @ RG)
     R = (R_inf - G @ RG) @ H_inv
     T = (G - R_inf @ RG) @ H_inv
     up = _mv(R_inf, down) + np.exp(-st * thickness_mm)[:, None] * u_inf  # L⁻(d) of the half-space
     return R, T, u_inf - _mv(T, up), down - _mv(R, up)
+
+
+def upward_under_face(R_inf: np.ndarray, u_inf: np.ndarray, G: np.ndarray, down: np.ndarray, e: np.ndarray,
+                      R_b: np.ndarray, u_b: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Upward radiance (K, N) just inside the top face, for a unit beam entering it, of a slab given by its medium's
+    half-space (R∞, u∞) and propagator (G, L⁺(d) = ``down``, beam transmission e (K,):
+    :func:`halfspace_propagator`) lying on a body lit from the top only (reflection R_b, beam response u_b), under
+    a face whose reflection is diagonal, f (N,) per direction — the skin's epidermis on its dermis, without the
+    slab's own R and T.
+
+    In the slab the light is the beam's half-space solution (L⁺ = 0 and L⁻ = u∞ at the top; L⁺ = L⁺(d),
+    L⁻ = R∞L⁺(d) + e u∞ at the bottom) plus a downward family decaying from the top (L⁺ = a, L⁻ = R∞a there; G a
+    and R∞G a at the bottom) and its mirror image decaying from the bottom (L⁻ = b, L⁺ = R∞b there; G b and R∞G b
+    at the top). The face, L⁺(0) = f L⁻(0), and the body, L⁻(d) = R_b L⁺(d) + e u_b, give one 2N × 2N system
+
+        (I − f R∞) a + (R∞ − f) G b = f u∞,
+        (R∞ − R_b) G a + (I − R_b R∞) b = R_b L⁺(d) + e u_b − R∞L⁺(d) − e u∞,
+
+    and the light leaving upward under the face is L⁻(0) = u∞ + R∞a + G b. Three products and one solve per
+    element, where forming the slab's R and T (:func:`slab_from_propagator`), adding it onto the body and closing
+    the face took nine products, two inverses and a solve (641 elements of 24 directions: 31.6 → 20.2 ms on one
+    thread); equal to that route within round-off (tests)."""
+    K, N = G.shape[0], G.shape[-1]
+    eye = np.eye(N)[None]
+    RG = R_inf @ G
+    A = np.empty((K, 2 * N, 2 * N))
+    A[:, :N, :N] = eye - f[None, :, None] * R_inf
+    A[:, :N, N:] = RG - f[None, :, None] * G
+    A[:, N:, :N] = RG - R_b @ G
+    A[:, N:, N:] = eye - R_b @ R_inf
+    e = np.asarray(e, dtype=float)[:, None]
+    rhs = np.concatenate([f[None, :] * u_inf, _mv(R_b, down) + e * u_b - _mv(R_inf, down) - e * u_inf], axis=1)
+    x = np.linalg.solve(A, rhs[..., None])[..., 0]
+    return u_inf + _mv(R_inf, x[:, :N]) + _mv(G, x[:, N:])

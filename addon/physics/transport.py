@@ -19,7 +19,9 @@ Layers are then added (van de Hulst 1980), bottom-up onto a half-space (at the d
 default skin's face, the half-space's operators come from a table in (albedo, k/σt), :mod:`.halfspace_table`, and
 a finite layer's from its medium's tabulated half-space carried down by a matrix exponential,
 :func:`.discrete_ordinates.slab_from_halfspace`: no eigenproblem; at k below min(0.1 σt, 0.5/d) a finite layer's
-operators, analytic and even or odd in k, are interpolated from four solves at Chebyshev nodes, :func:`layer_slabs`).
+operators, analytic and even or odd in k, are interpolated from four solves at Chebyshev nodes, :func:`layer_slabs`;
+above that the top layer of such a stack never forms its own R and T: its half-space form and the body below meet
+in one boundary-value solve under the face, :func:`propagated_layer`, :func:`.discrete_ordinates.upward_under_face`).
 Both faces reflect with the Fresnel factor of each direction (total
 internal reflection included); the beam bounces between them. A rough top face
 (``Stack.roughness``, GGX) reflects each direction with its rough internal
@@ -63,7 +65,7 @@ from . import halfspace_table
 from .beam_diffusion import single_scattering_fast_layers, single_scattering_total
 from .beam_diffusion import single_scattering_totals as _layers_single_scattering_totals
 from .blas import one_blas_thread
-from .discrete_ordinates import slab_from_halfspace, slab_operators
+from .discrete_ordinates import halfspace_propagator, slab_from_halfspace, slab_operators, upward_under_face
 from .fresnel import fresnel_unpolarised
 from .layers import Layer, Stack
 
@@ -455,15 +457,7 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     semi = math.isinf(thickness_mm)
     media = list(zip(st.tolist(), ss.tolist(), gg.tolist()))
     with _LAYER_LOCK:
-        nodes_of = {}
-        for medium in dict.fromkeys(media):
-            key = (*medium, thickness_mm, q.n_mu, q.n_phi, mu_c)
-            nodes = _LAYER_CACHE.pop(key, None)
-            if nodes is None:  # (not ``or {}``: a medium another thread is still solving has an empty dict here,
-                nodes = {}     # and replacing it would lose that thread's results)
-            _LAYER_CACHE[key] = nodes_of[medium] = nodes
-        while len(_LAYER_CACHE) > LAYER_CACHE_SIZE:
-            _LAYER_CACHE.popitem(last=False)
+        nodes_of = _media_entries(_LAYER_CACHE, media, lambda m: (*m, thickness_mm, q.n_mu, q.n_phi, mu_c))
         kk = k.tolist()
         missing = [i for i, (m, x) in enumerate(zip(media, kk)) if x not in nodes_of[m]]
         interpolates = not semi and q.n_phi > 0 and (q.n_mu, q.n_phi) != SETTINGS[-1][1:3]
@@ -617,9 +611,66 @@ def halfspace_solver(key):
 
 
 def clear_layer_cache() -> None:
-    """Forget :func:`layer_slabs`' operators (the bench's cold timings)."""
+    """Forget :func:`layer_slabs`' and :func:`propagated_layer`'s operators (the bench's cold timings)."""
     with _LAYER_LOCK:
         _LAYER_CACHE.clear()
+        _PROPAGATOR_CACHE.clear()
+
+
+#: :func:`propagated_layer`'s half-space forms, per medium and frequency (the same bound as :data:`_LAYER_CACHE`).
+_PROPAGATOR_CACHE: OrderedDict = OrderedDict()
+
+
+def _media_entries(cache: OrderedDict, media: list, key_of) -> dict:
+    """{medium: its per-frequency dict in ``cache``} (created where missing, moved to the cache's recent end; the
+    oldest dropped beyond :data:`LAYER_CACHE_SIZE`); call with :data:`_LAYER_LOCK` held."""
+    nodes_of = {}
+    for medium in dict.fromkeys(media):
+        key = key_of(medium)
+        nodes = cache.pop(key, None)
+        if nodes is None:  # (not ``or {}``: a medium another thread is still solving has an empty dict here,
+            nodes = {}     # and replacing it would lose that thread's results)
+        cache[key] = nodes_of[medium] = nodes
+    while len(cache) > LAYER_CACHE_SIZE:
+        cache.popitem(last=False)
+    return nodes_of
+
+
+def propagated_layer(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.ndarray, q: Quadrature, mu_c,
+                     thickness_mm: float) -> tuple[np.ndarray, tuple | None]:
+    """(P, (R∞, G, u∞, L⁺(d))): for the elements P (indices into the batch) of a finite layer that
+    :func:`layer_slabs` would build from its medium's tabulated half-space and solve exactly (above its
+    :func:`low_frequency_nodes`), the half-space form :func:`.discrete_ordinates.upward_under_face` takes — the
+    table's R∞ and u∞ and :func:`.discrete_ordinates.halfspace_propagator`'s G and L⁺(d) — instead of the slab's R
+    and T; remembered per medium and frequency like :func:`layer_slabs`' operators. P is empty where the layer has
+    no table (another g, face or setting, the finest setting, several g in one batch)."""
+    none = (np.zeros(0, dtype=np.intp), None)
+    gg = np.asarray(g, dtype=float)
+    if not math.isfinite(thickness_mm) or q.n_phi == 0 or (q.n_mu, q.n_phi) == SETTINGS[-1][1:3] \
+            or gg.size == 0 or np.any(gg != gg[0]):
+        return none
+    key = (q.n_mu, q.n_phi, mu_c, float(gg[0]))
+    tab = halfspace_table.table(key, halfspace_solver(key))
+    if tab is None:
+        return none
+    k, st, ss = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s))
+    omega, kappa, covered = _table_variables(k, st, ss)
+    low_k = np.minimum(LOW_KAPPA * st, LOW_DEPTH / thickness_mm)  # :func:`low_frequency_nodes`' reach
+    idx = np.flatnonzero(covered & (ss > 0.0) & (k > low_k))
+    if not idx.size:
+        return none
+    media, kk = list(zip(st[idx].tolist(), ss[idx].tolist())), k[idx].tolist()
+    with _LAYER_LOCK:
+        nodes_of = _media_entries(_PROPAGATOR_CACHE, media,
+                                  lambda m: (*m, key[3], thickness_mm, q.n_mu, q.n_phi, mu_c))
+        missing = [i for i, (m, x) in enumerate(zip(media, kk)) if x not in nodes_of[m]]
+    if missing:
+        j = idx[missing]
+        R_inf, u_inf = halfspace_table.lookup(tab, omega[j], kappa[j])
+        alpha, beta, m_down, _ = _generator(k[j], st[j], ss[j], _scattering_of(*key), _streaming(*key[:3]))
+        G, down = halfspace_propagator(alpha, beta, m_down, st[j], R_inf, u_inf, thickness_mm)
+        _keep(nodes_of, [(media[i], kk[i]) for i in missing], (R_inf, G, u_inf, down))
+    return idx, _gather([nodes_of[m][x] for m, x in zip(media, kk)], 4)
 
 
 @dataclass
@@ -802,12 +853,21 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
     parts = []
     ss = None
     log_ratio = np.zeros(E)  # ln(δ-M beam / true unscattered beam) = Σ f σs d
+    on_halfspace = stack.layers[-1].is_semi_infinite and len(stack.layers) > 1
+    top = None  # the top layer's elements in half-space form (:func:`propagated_layer`) and the rest
     for i, layer in enumerate(stack.layers):
         st_m, ss_m, g, peak = (x[chans] for x in _delta_m_media(layer, order))
         d = float(layer.thickness_mm)
         if math.isfinite(d):
             log_ratio += peak * d
-        parts.append(Interior.of(layer_slabs(k, st_m, ss_m, g, q, mu_c, d)))
+        if i == 0 and on_halfspace and math.isfinite(d):
+            p_idx, p_ops = propagated_layer(k, st_m, ss_m, g, q, mu_c, d)
+            rest = np.setdiff1d(np.arange(E), p_idx)
+            top = (p_idx, p_ops, np.exp(-st_m[p_idx] * d), rest)
+            parts.append(Interior.of(layer_slabs(k[rest], st_m[rest], ss_m[rest], g[rest], q, mu_c, d))
+                         if rest.size else None)
+        else:
+            parts.append(Interior.of(layer_slabs(k, st_m, ss_m, g, q, mu_c, d)))
         if i == 0:  # δ-M single scattering of the top layer, leaving the top face directly
             b_opp = np.stack([_phases(n_mu, n_phi, mu_c, float(x))[3] for x in g]) if len(set(g.tolist())) > 1 \
                 else _phases(n_mu, n_phi, mu_c, float(g[0]))[3][None]
@@ -819,10 +879,25 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
     zeros = np.zeros(E)
     if stack.layers[-1].is_semi_infinite:  # lit from the top only: fold the layers onto the half-space
         R_in, u_in = parts[-1].Rt, parts[-1].ut
-        for part in reversed(parts[:-1]):
+        for part in reversed(parts[1:-1]):
             R_in, u_in = _cover(part, R_in, u_in)
-        # the face's reflection is diagonal in the real basis (one Fresnel value per cosine): R F scales columns
-        U = np.linalg.solve(np.eye(N)[None] - R_in * np.diag(F_t)[None, None, :], u_in[..., None])[..., 0]
+        f = np.diag(F_t)  # the face's reflection is diagonal in the real basis (one Fresnel value per cosine)
+
+        def under_face(R: np.ndarray, u: np.ndarray) -> np.ndarray:
+            return np.linalg.solve(np.eye(N)[None] - R * f[None, None, :], u[..., None])[..., 0]  # R F: columns
+
+        if not on_halfspace:
+            U = under_face(R_in, u_in)
+        elif top is None:
+            U = under_face(*_cover(parts[0], R_in, u_in))
+        else:
+            p_idx, p_ops, e_p, rest = top
+            U = np.empty((E, N))
+            if rest.size:
+                U[rest] = under_face(*_cover(parts[0], R_in[rest], u_in[rest]))
+            if p_idx.size:
+                R_inf, G, u_inf, down = p_ops
+                U[p_idx] = upward_under_face(R_inf, u_inf, G, down, e_p, R_in[p_idx], u_in[p_idx], f)
         return U @ out_t - R_ss, zeros, zeros.copy(), R_ss, zeros.copy()
     inner = parts[0]
     for part in parts[1:]:
