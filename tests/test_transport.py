@@ -516,8 +516,9 @@ def test_worker_threads_change_nothing(monkeypatch):
 
 def test_solves_in_this_thread_keep_the_work_in_the_calling_thread(monkeypatch):
     """Inside ``solves_in_this_thread`` every piece of :func:`in_parallel` runs in the caller (a lookup sample on
-    its own thread, the pool already one thread per core); outside it the pieces go to worker threads when there
-    are several cores; and the switch is this thread's only and undone on leaving."""
+    its own thread, the pool already one thread per core); outside it the pieces are shared with worker threads
+    when there are several cores (the caller takes one); and the switch is this thread's only and undone on
+    leaving."""
     import threading
 
     monkeypatch.setattr(tr.os, "cpu_count", lambda: 2)
@@ -532,8 +533,8 @@ def test_solves_in_this_thread_keep_the_work_in_the_calling_thread(monkeypatch):
         t = threading.Thread(target=lambda: other.extend(tr.in_parallel(where, range(4))))
         t.start()
         t.join(10)
-        assert t not in other  # another thread is not switched: its pieces went to workers
-    assert me not in tr.in_parallel(where, range(4))
+        assert set(other) - {t}  # another thread is not switched: some of its pieces went to workers
+    assert set(tr.in_parallel(where, range(4))) - {me}
 
 
 def test_a_lookup_sample_re_solves_only_the_layer_it_changes(monkeypatch):

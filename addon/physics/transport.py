@@ -964,7 +964,7 @@ def _channel_key(stack: Stack, c: int, k: tuple, n_mu: int, n_phi: int) -> tuple
             tuple(np.asarray(k, dtype=float).tolist()), n_mu, n_phi, float(stack.roughness))
 
 
-def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi: int) -> list:
+def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi: int, meanwhile=None) -> list:
     """(R̂_ms, T̂, T_collimated, R_collimated) for each request (channel, frequencies), memoised by the channel's
     values; the missing ones solved together (:func:`stack_spectra_batch`), split over up to :data:`MAX_WORKERS`
     threads by element count (the batched LAPACK calls release the GIL)."""
@@ -988,7 +988,9 @@ def _channels(stack: Stack, requests: list[tuple[int, tuple]], n_mu: int, n_phi:
                 _channel_cached.put(keys[i], value)
                 found[i] = value
 
-        in_parallel(solve, groups)
+        in_parallel(solve, groups, meanwhile)
+    elif meanwhile is not None:
+        meanwhile()
     return found
 
 
@@ -1204,16 +1206,24 @@ def _workers(items: int) -> int:
     return 1 if getattr(_IN_THIS_THREAD, "on", False) else min(MAX_WORKERS, os.cpu_count() or 1, items)
 
 
-def in_parallel(fn, items) -> list:
-    """[fn(x) for x in items], on up to :data:`MAX_WORKERS` threads (one per core), in order."""
+def in_parallel(fn, items, meanwhile=None) -> list:
+    """[fn(x) for x in items], on up to :data:`MAX_WORKERS` threads (one per core: the calling thread and the
+    others from a pool), in order; ``meanwhile()``, if given, runs in the calling thread while the others work."""
     items = list(items)
     workers = _workers(len(items))
     if workers <= 1:
-        return [fn(x) for x in items]
+        out = [fn(x) for x in items]
+        if meanwhile is not None:
+            meanwhile()
+        return out
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(workers, thread_name_prefix="multilayer-skin") as pool:
-        return list(pool.map(fn, items))
+    with ThreadPoolExecutor(workers - 1, thread_name_prefix="multilayer-skin") as pool:
+        rest = [pool.submit(fn, x) for x in items[1:]]
+        if meanwhile is not None:
+            meanwhile()
+        first = fn(items[0])
+        return [first] + [f.result() for f in rest]
 
 
 @one_blas_thread
@@ -1242,7 +1252,7 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
     # every channel's k = 0 (on its own: the totals' checks, :func:`totals_note`, then find it) and its frequencies
     # in one batch, and the totals' azimuth-averaged k = 0 in another
     requests = [(c, (0.0,)) for c in range(C)] + [(c, tuple(kcs[c][1:])) for c in range(C) if kcs[c].size > 1]
-    _channels(stack, requests, n_mu, n_phi)
+    _channels(stack, requests, n_mu, n_phi, meanwhile=lambda: _warm_single_scattering(stack, n_mu, n_phi))
     _channels(stack, [(c, (0.0,)) for c in range(C)], TOTALS_MU[(n_mu, n_phi)], 0)
 
     all_scales = _all_totals_scales(stack, tolerance)
@@ -1275,6 +1285,17 @@ def transport_spectra(stack: Stack, k: np.ndarray, tolerance: float = 1e-4
             out[c, low] = f[0] + (f[1] - f[0]) * (k[low] / kc[1]) ** 2
             out[c, k > kc[-1]] = f[-1]  # held at the last frequency's value
     return R, T, coll, r_coll
+
+
+def _warm_single_scattering(stack: Stack, n_mu: int, n_phi: int) -> None:
+    """Make the top layer's single-scattering tables and totals that the profile asks for next (at this setting's
+    δ-M order and the totals'; remembered per layer): the calling thread's work while the worker threads solve
+    (:func:`transport_spectra`), where it had waited for them."""
+    order = legendre_order(n_mu, n_phi)
+    single_scattering_fast_layers([_top_single_scattering(stack, c, order) for c in range(stack.n_channels)],
+                                  np.array([1.0]))
+    _single_scattering_totals(stack, order)
+    _single_scattering_totals(stack, legendre_order(TOTALS_MU[(n_mu, n_phi)], 0))
 
 
 #: Degree of the spline through the solved frequencies (in ln k).
