@@ -54,3 +54,21 @@ def test_single_scattering_of_several_layers_equals_one_at_a_time():
         assert np.array_equal(row, alone)
         assert np.all(row >= 0.0) and row[0] == 0.0
     assert np.all(together[3] == 0.0)  # no scattering, no once-scattered light
+
+
+def test_a_stencil_serves_every_table_on_the_same_runs():
+    """``stencil`` (the nodes and weights of each point's cubic) applied to the values of several tables on the same
+    runs gives each table's own evaluation, points outside the runs clipped like it (second method:
+    ``evaluate_runs``); on a cubic the weights reproduce it exactly (closed form)."""
+    from multilayer_skin.addon.physics.lagrange import stencil
+
+    steps, counts = [0.1, 0.37, 0.05], [7, 5, 9]
+    funcs = [_cubic, np.sin, lambda x: np.exp(0.5 * x)]
+    tables = [_runs(-1.0, steps, counts, f) for f in funcs]
+    x = np.concatenate([np.linspace(-1.5, 2.2, 400), [-1.0 + 0.6, -1.0 + 0.6 + 1.48]])  # run boundaries included
+    nodes, weights = stencil(tables[0], x)
+    want = evaluate_runs(tables, x)
+    for t, w in zip(tables, want):
+        assert np.allclose((weights * t.values[nodes]).sum(axis=-1), w, rtol=1e-13, atol=1e-13)
+    inside = (x >= tables[0].start) & (x <= tables[0].end)
+    assert np.allclose((weights * tables[0].values[nodes]).sum(axis=-1)[inside], _cubic(x[inside]), atol=1e-12)

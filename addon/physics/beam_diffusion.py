@@ -59,7 +59,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .fresnel import fresnel_unpolarised, rough_exit_reflectance
-from .lagrange import UniformRuns, cubic_weights, evaluate_runs, run_nodes, uniform_runs
+from .lagrange import UniformRuns, cubic_weights, evaluate_runs, run_nodes, stencil, uniform_runs
 
 _SMALL = 1e-9
 #: Smallest q = √(σtr² + k²) used, in units of σt′ (σa = 0 at k = 0).
@@ -551,24 +551,25 @@ def _dimensionless_row(g: float, eta: float, roughness: float, j: int) -> Unifor
 
 def _dimensionless_ln_xfs(g: float, eta: float, roughness: float, queries: list[tuple[np.ndarray, float]]) -> list:
     """ln(X F) at each query's u = ln(r/d) and v = ln τ, from the four rows around v (cubic in ln τ,
-    :func:`_dimensionless_row`); None for a query whose stencil meets a node the rows leave out. Every row any query
-    needs is evaluated once at all their u (:func:`.lagrange.evaluate_runs`), each query the cubic blend of its four
-    (the cubic of each point is linear in the rows' values, so blending after evaluating equals evaluating the
-    blend)."""
+    :func:`_dimensionless_row`); None for a query whose stencil meets a node the rows leave out. The rows share
+    their nodes in u, so each point's stencil in u (:func:`.lagrange.stencil`) serves all four of its rows: each
+    point reads 4 × 4 values, where evaluating every needed row at every query's points (a profile's 21 channels
+    need ~28 rows) had read 28 × 4."""
     last = int(round(math.log10(SS_TAU_RANGE[1] / SS_TAU_RANGE[0]) * SS_TAU_PER_DECADE))
-    pos = [(v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0) for _, v in queries]
-    first = [min(max(int(math.floor(p)), 1), last - 2) - 1 for p in pos]
-    needed = sorted({j + i for j in first for i in range(4)})
-    values = evaluate_runs([_dimensionless_row(g, eta, roughness, j) for j in needed],
-                           np.concatenate([u for u, _ in queries]))
-    row = {j: n for n, j in enumerate(needed)}
-    out, at = [], 0
-    for (u, v), p, j in zip(queries, pos, first):
-        w = cubic_weights(np.array(p - j - 1))
-        blend = w @ values[[row[j + i] for i in range(4)], at:at + u.size] - np.exp(u + v)
-        at += u.size
-        out.append(blend if np.all(np.isfinite(blend)) else None)
-    return out
+    pos = np.array([(v - math.log(SS_TAU_RANGE[0])) * SS_TAU_PER_DECADE / math.log(10.0) for _, v in queries])
+    first = np.minimum(np.maximum(np.floor(pos).astype(np.intp), 1), last - 2) - 1
+    needed = sorted({int(j) + i for j in first for i in range(4)})
+    rows = [_dimensionless_row(g, eta, roughness, j) for j in needed]
+    sizes = [u.size for u, _ in queries]
+    u_all = np.concatenate([u for u, _ in queries])
+    of = np.repeat(np.arange(len(queries)), sizes)  # each point's query
+    nodes, w_u = stencil(rows[0], u_all)  # every row lies on the same runs in u
+    stacked = np.stack([r.values for r in rows])
+    row = np.searchsorted(needed, first)[of][:, None] + np.arange(4)  # each point's four rows in τ
+    at_u = np.einsum("pan,pn->pa", stacked[row[:, :, None], nodes[:, None, :]], w_u)
+    v_all = np.repeat([v for _, v in queries], sizes)
+    blend = np.einsum("pa,pa->p", at_u, cubic_weights(pos - first - 1)[of]) - np.exp(u_all + v_all)
+    return [b if np.all(np.isfinite(b)) else None for b in np.split(blend, np.cumsum(sizes)[:-1])]
 
 
 def single_scattering_fast(sigma_a: float, sigma_s: float, g: float, eta: float, thickness_mm: float,

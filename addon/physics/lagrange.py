@@ -65,6 +65,17 @@ class UniformRuns:
         return evaluate_runs([self], x)[0]
 
 
+def stencil(table: UniformRuns, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(nodes (..., 4), weights (..., 4)): the positions in ``table.values`` of the four nodes whose cubic gives the
+    table at each x (clipped to [start, end]; :func:`evaluate_runs`' stencil), and their weights, so that
+    table(x) = Σ weights · table.values[nodes] — the same for every table on the same runs."""
+    xs = np.clip(np.asarray(x, dtype=float), table.start, table.end)
+    j = np.minimum(np.searchsorted(table.ends, xs), table.ends.size - 1)
+    f = (xs - table.x0[j]) / table.h[j]
+    i = np.clip(np.floor(f).astype(np.intp), 1, table.n[j] - 3)
+    return (table.offset[j] + i)[..., None] + np.arange(-1, 3), cubic_weights(f - i)
+
+
 def evaluate_runs(tables: list[UniformRuns], x: np.ndarray) -> np.ndarray:
     """[t(x) for t in tables] (T, *x.shape), x clipped to each table's [start, end]: each point from the cubic of its
     own run's four nearest nodes (the run whose end is at or above it), the tables' runs joined so that the
