@@ -350,10 +350,11 @@ def test_slab_reflection_is_reciprocal():
 
 
 def test_batched_matrix_exponential_against_closed_forms_and_scipy():
-    """The transport's own e^A (Padé 13 with scaling and squaring, per matrix): a rotation generator's exponential
-    is the rotation (closed form, angles up to 10³ rad), a nilpotent one's its finite Taylor series, the zero
-    matrix's the identity; and 300 random real and complex matrices, ‖A‖ from 10⁻⁶ to 10⁴, as scipy.linalg.expm
-    gives them (within 1e-12 of the largest entry)."""
+    """The transport's own e^A (a degree-18 Taylor polynomial with scaling and squaring, per matrix): a rotation
+    generator's exponential is the rotation (closed form, angles up to 10³ rad), a nilpotent one's its finite Taylor
+    series, the zero matrix's the identity; and 300 random real and complex matrices, ‖A‖ from 10⁻⁶ to 10⁴, as
+    scipy.linalg.expm (Padé 13) gives them: within 2e-12 of the largest entry (measured ≤ 1.2e-12, at ‖A‖ ≈ 4600,
+    where the Taylor step's 13 squarings against scipy's 11 double the rounding; a wrong coefficient is ~1e-4 off)."""
     import scipy.linalg
     from multilayer_skin.addon.physics.expm import expm
 
@@ -373,7 +374,26 @@ def test_batched_matrix_exponential_against_closed_forms_and_scipy():
     for A in (real, cplx):
         mine, ref = expm(A), scipy.linalg.expm(A)
         size = np.abs(ref).reshape(300, -1).max(axis=1)
-        assert np.all(np.abs(mine - ref).reshape(300, -1).max(axis=1) <= 1e-12 * size)
+        assert np.all(np.abs(mine - ref).reshape(300, -1).max(axis=1) <= 2e-12 * size)
+
+
+def test_the_taylor_step_is_the_degree_18_taylor_polynomial():
+    """The five-product evaluation of the matrix exponential's Taylor step (Bader, Blanes & Casas 2019: A₃, B₁ … B₄
+    in I, x, x², x³, x⁶, then B₁ + (B₂ + C) C with C = A₃B₄ + B₃), multiplied out as scalar polynomials, has the
+    coefficients 1/k! of e^x for k = 0 … 18 and nothing beyond (closed form: a mistyped digit in the table shows)."""
+    from numpy.polynomial import polynomial as P
+    from multilayer_skin.addon.physics.expm import TAYLOR18
+
+    def poly(row):
+        out = np.zeros(7)
+        out[[0, 1, 2, 3, 6]] = row
+        return out
+
+    a3, b1, b2, b3, b4 = (poly(row) for row in TAYLOR18)
+    C = P.polyadd(P.polymul(a3, b4), b3)
+    taylor = P.polyadd(b1, P.polymul(P.polyadd(b2, C), C))
+    assert taylor.size == 19
+    assert np.allclose(taylor, [1.0 / math.factorial(j) for j in range(19)], rtol=1e-14, atol=0)
 
 
 @pytest.mark.parametrize("g", [0.0, 0.8, 0.95])
