@@ -486,6 +486,9 @@ def test_the_epidermis_in_half_space_form_gives_the_same_spectra(monkeypatch, pr
     tr.clear_layer_cache()
     assert taken[0] > 0.4 * ks.size
     assert np.allclose(on, off, rtol=1e-9, atol=1e-12 * np.abs(off).max())
+    q = tr.quadrature(4, 6, (tr.critical_cosine(1.4),))  # a batch left empty by that form: empty operators
+    empty = tr.layer_slabs(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), q, (tr.critical_cosine(1.4),), 0.1)
+    assert empty.R.shape == (0, 24, 24) and empty.u.shape == (0, 24)
 
 
 def test_the_profile_says_where_its_near_field_is_resolved():

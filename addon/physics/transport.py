@@ -455,6 +455,9 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
     """
     k, st, ss, gg = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s, g))
     semi = math.isinf(thickness_mm)
+    if k.size == 0:  # nothing asked (every element of the batch in another form: :func:`propagated_layer`)
+        N = q.mu.size
+        return Slab(np.zeros((0, N, N)), np.zeros((0, N, N)), np.zeros((0, N)), np.zeros((0, N)), np.zeros(0))
     media = list(zip(st.tolist(), ss.tolist(), gg.tolist()))
     with _LAYER_LOCK:
         nodes_of = _media_entries(_LAYER_CACHE, media, lambda m: (*m, thickness_mm, q.n_mu, q.n_phi, mu_c))
