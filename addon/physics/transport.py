@@ -404,10 +404,22 @@ _LAYER_LOCK = threading.Lock()
 LOW_KAPPA, LOW_DEPTH, LOW_NODES = 0.1, 0.5, 4
 
 
+def low_frequency_reach(sigma_t, thickness_mm: float):
+    """LOW_K = min(LOW_KAPPA σt, LOW_DEPTH / d) (1/mm; σt a float or an array): up to where a finite layer's
+    operators are interpolated (at the settings where :func:`_interpolates_low` holds)."""
+    return np.minimum(LOW_KAPPA * sigma_t, LOW_DEPTH / thickness_mm)
+
+
+def _interpolates_low(q: Quadrature) -> bool:
+    """Whether a finite layer's low frequencies are interpolated on this quadrature: not for the azimuthal average
+    (k = 0 only) nor at the finest setting (the converged reference solves every frequency)."""
+    return q.n_phi > 0 and (q.n_mu, q.n_phi) != SETTINGS[-1][1:3]
+
+
 def low_frequency_nodes(sigma_t: float, thickness_mm: float) -> np.ndarray:
     """The non-negative Chebyshev nodes (1/mm, ascending, 0 first) from which :func:`layer_slabs` interpolates a
     finite layer's operators at 0 < k ≤ LOW_K (its last entry, not a node, is LOW_K itself)."""
-    top = min(LOW_KAPPA * sigma_t, LOW_DEPTH / thickness_mm)
+    top = float(low_frequency_reach(sigma_t, thickness_mm))
     n = 2 * LOW_NODES - 1
     x = top * np.cos(np.pi * (np.arange(LOW_NODES) + 0.5) / n)[::-1]  # the non-negative half, ascending
     x[0] = 0.0  # cos(π/2), round-off
@@ -463,7 +475,7 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
         nodes_of = _media_entries(_LAYER_CACHE, media, lambda m: (*m, thickness_mm, q.n_mu, q.n_phi, mu_c))
         kk = k.tolist()
         missing = [i for i, (m, x) in enumerate(zip(media, kk)) if x not in nodes_of[m]]
-        interpolates = not semi and q.n_phi > 0 and (q.n_mu, q.n_phi) != SETTINGS[-1][1:3]
+        interpolates = not semi and _interpolates_low(q)
     low: dict = {}  # medium → the missing frequencies interpolated from its low-frequency nodes
     jobs: dict = {}  # (medium, k) → solved exactly
     reach: dict = {}  # medium → (LOW_K, its nodes as floats), or None where it is solved at every frequency
@@ -649,8 +661,7 @@ def propagated_layer(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g:
     no table (another g, face or setting, the finest setting, several g in one batch)."""
     none = (np.zeros(0, dtype=np.intp), None)
     gg = np.asarray(g, dtype=float)
-    if not math.isfinite(thickness_mm) or q.n_phi == 0 or (q.n_mu, q.n_phi) == SETTINGS[-1][1:3] \
-            or gg.size == 0 or np.any(gg != gg[0]):
+    if not math.isfinite(thickness_mm) or not _interpolates_low(q) or gg.size == 0 or np.any(gg != gg[0]):
         return none
     key = (q.n_mu, q.n_phi, mu_c, float(gg[0]))
     tab = halfspace_table.table(key, halfspace_solver(key))
@@ -658,8 +669,7 @@ def propagated_layer(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g:
         return none
     k, st, ss = (np.asarray(x, dtype=float) for x in (k, sigma_t, sigma_s))
     omega, kappa, covered = _table_variables(k, st, ss)
-    low_k = np.minimum(LOW_KAPPA * st, LOW_DEPTH / thickness_mm)  # :func:`low_frequency_nodes`' reach
-    idx = np.flatnonzero(covered & (ss > 0.0) & (k > low_k))
+    idx = np.flatnonzero(covered & (k > low_frequency_reach(st, thickness_mm)))  # (covered: ω ≥ 0.3, so σs > 0)
     if not idx.size:
         return none
     media, kk = list(zip(st[idx].tolist(), ss[idx].tolist())), k[idx].tolist()
@@ -857,13 +867,14 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
     ss = None
     log_ratio = np.zeros(E)  # ln(δ-M beam / true unscattered beam) = Σ f σs d
     on_halfspace = stack.layers[-1].is_semi_infinite and len(stack.layers) > 1
-    top = None  # the top layer's elements in half-space form (:func:`propagated_layer`) and the rest
+    top = None  # the top layer's elements in half-space form (:func:`propagated_layer`) and the rest; the top
+    # layer of a stack on a half-space is finite (only the last layer may be semi-infinite)
     for i, layer in enumerate(stack.layers):
         st_m, ss_m, g, peak = (x[chans] for x in _delta_m_media(layer, order))
         d = float(layer.thickness_mm)
         if math.isfinite(d):
             log_ratio += peak * d
-        if i == 0 and on_halfspace and math.isfinite(d):
+        if i == 0 and on_halfspace:
             p_idx, p_ops = propagated_layer(k, st_m, ss_m, g, q, mu_c, d)
             rest = np.setdiff1d(np.arange(E), p_idx)
             top = (p_idx, p_ops, np.exp(-st_m[p_idx] * d), rest)
@@ -891,8 +902,6 @@ def stack_spectra_batch(stack: Stack, chans: np.ndarray, k: np.ndarray, n_mu: in
 
         if not on_halfspace:
             U = under_face(R_in, u_in)
-        elif top is None:
-            U = under_face(*_cover(parts[0], R_in, u_in))
         else:
             p_idx, p_ops, e_p, rest = top
             U = np.empty((E, N))
