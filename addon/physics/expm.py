@@ -59,9 +59,14 @@ def expm(A: np.ndarray) -> np.ndarray:
     C += combos[3]
     X = (combos[2] + C) @ C
     X += combos[1]
+    # the squarings alternate between X and a spare buffer (A's, no longer needed), each step writing into the
+    # other one's leading slice: a matrix squared s times ends in X for even s, in the spare buffer for odd s
+    buffers = (X, powers[0])
     for j in range(int(s[0]) if s.size else 0):
         m = int(np.count_nonzero(s > j))
-        X[:m] = X[:m] @ X[:m]
+        np.matmul(buffers[j % 2][:m], buffers[j % 2][:m], out=buffers[1 - j % 2][:m])
+    odd = s % 2 == 1
+    X[odd] = buffers[1][odd]
     out = np.empty_like(X)
     out[order] = X
     return out.reshape(shape)
