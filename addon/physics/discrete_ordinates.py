@@ -159,9 +159,13 @@ def halfspace_propagator(alpha: np.ndarray, beta: np.ndarray, m_down: np.ndarray
     (:func:`slab_from_halfspace`)."""
     K, N = alpha.shape[0], alpha.shape[-1]
     st = np.broadcast_to(np.asarray(sigma_t, dtype=float), (K,))
-    M = np.zeros((K, N + 1, N + 1))
-    M[:, :N, :N] = -thickness_mm * (alpha - beta @ R_inf)
+    M = np.empty((K, N + 1, N + 1))
+    top = M[:, :N, :N]  # −d (α − βR∞), formed in place
+    np.matmul(beta, R_inf, out=top)
+    top -= alpha
+    top *= thickness_mm
     M[:, :N, N] = thickness_mm * (_mv(np.broadcast_to(beta, (K, N, N)), u_inf) + m_down)
+    M[:, N, :N] = 0.0
     M[:, N, N] = -thickness_mm * st
     E = expm(M)
     return E[:, :N, :N], E[:, :N, N]

@@ -359,7 +359,9 @@ def _generator(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, ops, str
     S, B, b_down, b_up = ops
     inv_mu, transverse = streaming
     col = lambda x: x[:, None, None]  # noqa: E731
-    alpha = col(sigma_t) * inv_mu[None] - col(sigma_s) * S[None] + col(k) * transverse[None]
+    alpha = col(sigma_t) * inv_mu[None]  # σt/μ − σs S + k i sx/μ, in place
+    alpha -= col(sigma_s) * S[None]
+    alpha += col(k) * transverse[None]
     return alpha, col(sigma_s) * B[None], sigma_s[:, None] * b_down[None], sigma_s[:, None] * b_up[None]
 
 
