@@ -47,6 +47,27 @@ def test_table_matches_direct_solves():
     assert np.all(np.abs(u - u_d).max(axis=1) <= 5e-5 * np.abs(u_d).max(axis=1))
 
 
+def test_one_triangle_of_R_carries_it():
+    """The table keeps R as one triangle (``pack``): by reciprocity the balanced B R B⁻¹ (B = diag √(μw)) equals
+    its mirror image S (B R B⁻¹)ᵀ S. Direct solves at 300 random (ω, κ), κ = 0 included, come back from their packed
+    triangles within 1e-9 of their largest entry (measured 2.6e-11 from symmetric); without the mirror signs or
+    the balance they would not (so the symmetry is not a formality of the packing)."""
+    rng = np.random.default_rng(5)
+    omega = 1.0 - np.exp(rng.uniform(math.log(1e-6), math.log(0.7), 300))
+    kappa = np.exp(rng.uniform(math.log(1e-5), math.log(1e3), 300))
+    kappa[:10] = 0.0
+    R, _ = _direct(omega, kappa)
+    scale = np.abs(R).reshape(R.shape[0], -1).max(axis=1)
+
+    def worst(balance, mirror):
+        back = ht.unpack(ht.pack(R, balance, mirror), balance, mirror)
+        return float((np.abs(back - R).reshape(R.shape[0], -1).max(axis=1) / scale).max())
+
+    assert worst(SOLVE.balance, SOLVE.mirror) < 1e-9
+    assert worst(SOLVE.balance, np.ones_like(SOLVE.mirror)) > 1e-3
+    assert worst(np.ones_like(SOLVE.balance), SOLVE.mirror) > 1e-3
+
+
 @pytest.mark.parametrize("preset, melanin_factor", [("fitzpatrick_i", 1.0), ("fitzpatrick_iii", 1.0),
                                                     ("fitzpatrick_vi", 1.0), ("fitzpatrick_vi", 4.0)])
 def test_profiles_with_the_table_equal_direct_ones(preset, melanin_factor, monkeypatch):
@@ -196,13 +217,13 @@ def test_cache_file_round_trip_and_bad_files(tmp_path, monkeypatch):
         assert all(np.array_equal(first[n], again[n]) for n in first)
         path.write_bytes(b"not a table")
         ht.clear_memory()
-        assert np.array_equal(ht.table(KEY, SOLVE)["R"], first["R"])
+        assert np.array_equal(ht.table(KEY, SOLVE)["Z"], first["Z"])
         with np.load(path) as f:  # a file from another solver (its values 1 % off): regenerated, not trusted
             stale = {name: f[name] for name in f.files}
-        stale["R"] = stale["R"] * np.float32(1.01)
+        stale["Z"] = stale["Z"] * np.float32(1.01)
         np.savez(path, **stale)
         ht.clear_memory()
-        assert np.array_equal(ht.table(KEY, SOLVE)["R"], first["R"])
+        assert np.array_equal(ht.table(KEY, SOLVE)["Z"], first["Z"])
         blocked = tmp_path / "file"
         blocked.write_text("")
         monkeypatch.setenv("MULTILAYER_SKIN_CACHE", str(blocked / "sub"))

@@ -11,8 +11,11 @@ x (:func:`azimuthal_table`: 48 nodes per decade, made in memory in ~0.1 s; withi
 profile of the default skin solves no eigenproblem at all. This module tabulates R, u on a
 lattice in x = ln((1 − ω)/ω) (logarithmic towards ω → 1, where R ≈ 1 − c √(1 − ω), and towards ω → 0) and
 y = ln κ (the spectra's own variable), generated on first use from the same solver (:func:`_generate`: 14 700
-half-spaces, 3–8 s on 2 cores), kept on disk in the user cache (:func:`cache_dir`, 35 MB), and interpolated by
-cubic Lagrange polynomials in both variables (4 × 4 nodes).
+half-spaces, 3–8 s on 2 cores), kept on disk in the user cache (:func:`cache_dir`, 19 MB), and interpolated by
+cubic Lagrange polynomials in both variables (4 × 4 nodes). R is kept as one triangle: reciprocity makes the
+balanced Z = B R B⁻¹ (B = diag(√(μw)) in the real basis) mirror-symmetric, Zᵀ = S Z S (S the mirror signs x → −x;
+measured 2.6e-11 from symmetric on direct solves), so N(N + 1)/2 of its N² entries carry it (:func:`pack`), and
+a lookup gathers half the bytes (the lookup is memory-bound: 0.6–0.7× the time).
 
 Measured against direct solves at 3000 random (ω, κ), ω from 0.3 to 1 − 10⁻⁶, κ from 10⁻⁵ to 10³: R within
 2.3e-5 and u within 3.1e-5 of their largest entry at 12 nodes per decade of (1 − ω)/ω and 24 per decade of κ
@@ -46,8 +49,9 @@ ENABLED = True
 OMEGA_PER_DECADE, KAPPA_PER_DECADE = 12, 24
 OMEGA_RANGE = (0.3, 1.0 - 1e-6)
 KAPPA_RANGE = (1e-4, 1e3)
-#: Bumped whenever the solver or the lattice changes, so an old cache file is never read.
-FORMAT = 1
+#: Bumped whenever the solver, the lattice or the layout changes, so an old cache file is never read (2: R kept as
+#: the packed triangle of :func:`pack`).
+FORMAT = 2
 
 _TABLES: dict = {}
 _LOCK = threading.Lock()
@@ -88,18 +92,42 @@ def _axes() -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
+def pack(R: np.ndarray, balance: np.ndarray, mirror: np.ndarray) -> np.ndarray:
+    """The upper triangle (…, N(N + 1)/2), row by row, of Z = B R B⁻¹ (B = diag(``balance``): √(μw) per real-basis
+    direction), averaged with its mirror image S Zᵀ S (S = diag(``mirror``), the signs ±1 of x → −x): by
+    reciprocity the two are equal, so the triangle is all of R (:func:`unpack`)."""
+    N = R.shape[-1]
+    Z = balance[:, None] * R / balance[None, :]
+    Z = 0.5 * (Z + np.outer(mirror, mirror) * np.swapaxes(Z, -1, -2))
+    rows, cols = np.triu_indices(N)
+    return Z[..., rows, cols]
+
+
+def unpack(P: np.ndarray, balance: np.ndarray, mirror: np.ndarray) -> np.ndarray:
+    """R (E, N, N) from its :func:`pack`\ ed triangles P (E, N(N + 1)/2)."""
+    N = balance.size
+    rows, cols = np.triu_indices(N)
+    R = np.empty((P.shape[0], N, N))
+    R[:, rows, cols] = P
+    R[:, cols, rows] = P * (mirror[rows] * mirror[cols])
+    R *= (1.0 / balance)[None, :, None] * balance[None, None, :]
+    return R
+
+
 def _generate(solve) -> dict:
-    """R (X, Y, N, N) and u (X, Y, N) on the lattice, R0 (X, N, N) and u0 (X, N) at κ = 0, from ``solve(ω, κ)`` → (R,
-    u) of half-spaces at σt = 1 (the transport solver itself; stored float32: 6e-8 relative, far below the
-    interpolation's error)."""
+    """Z (X, Y, N(N + 1)/2: R :func:`pack`\ ed) and u (X, Y, N) on the lattice, R0 (X, N, N) and u0 (X, N) at κ = 0,
+    from ``solve(ω, κ)`` → (R, u) of half-spaces at σt = 1 (the transport solver itself, whose ``balance`` and
+    ``mirror`` attributes pack R; stored float32: 6e-8 relative, 1.2e-7 of R's largest entry after the balance,
+    far below the interpolation's error), and the balance and mirror signs themselves."""
     x, y = _axes()
     X, Y = np.meshgrid(x, y, indexing="ij")
     R, u = solve((1.0 / (1.0 + np.exp(X))).ravel(), np.exp(Y).ravel())
     R0, u0 = solve(1.0 / (1.0 + np.exp(x)), np.zeros(x.size))
     N = u.shape[-1]
-    return {"R": R.reshape(x.size, y.size, N, N).astype(np.float32),
+    return {"Z": pack(R, solve.balance, solve.mirror).reshape(x.size, y.size, -1).astype(np.float32),
             "u": u.reshape(x.size, y.size, N).astype(np.float32),
-            "R0": R0.astype(np.float32), "u0": u0.astype(np.float32)}
+            "R0": R0.astype(np.float32), "u0": u0.astype(np.float32),
+            "balance": np.asarray(solve.balance, dtype=float), "mirror": np.asarray(solve.mirror, dtype=float)}
 
 
 def _tag(value) -> str:
@@ -132,7 +160,7 @@ def table(key, solve) -> dict | None:
         data = None
         try:
             with np.load(path) as f:
-                data = {name: f[name] for name in ("R", "u", "R0", "u0")}
+                data = {name: f[name] for name in ("Z", "u", "R0", "u0", "balance", "mirror")}
         except (OSError, KeyError, ValueError, EOFError):
             pass
         if data is None or not _agrees(data, solve):
@@ -180,13 +208,15 @@ def _agrees(data: dict, solve) -> bool:
     current solver's values (within float32 rounding): a file from another lattice or an older solver is
     regenerated, not trusted."""
     x, y = _axes()
-    if data["R"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size:
+    if data["Z"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size or not (
+            np.array_equal(data["balance"], solve.balance) and np.array_equal(data["mirror"], solve.mirror)):
         return False
     nodes = [(x.size // 2, y.size // 2), (3, y.size - 4), (x.size - 4, 3)]
     ix, iy = (np.array(v) for v in zip(*nodes))
     R, u = solve(1.0 / (1.0 + np.exp(x[ix])), np.exp(y[iy]))
     scale = max(float(np.abs(R).max()), float(np.abs(u).max()))
-    return bool(np.allclose(data["R"][ix, iy], R, rtol=0, atol=1e-6 * scale)
+    return bool(np.allclose(unpack(data["Z"][ix, iy].astype(float), data["balance"], data["mirror"]), R, rtol=0,
+                            atol=1e-6 * scale)
                 and np.allclose(data["u"][ix, iy], u, rtol=0, atol=1e-6 * scale))
 
 
@@ -218,9 +248,9 @@ def covered(omega: np.ndarray, kappa: np.ndarray) -> np.ndarray:
 def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R (E, N, N), u (E, N)) of half-spaces of albedo ω and k/σt = κ (all :func:`covered`) from the table ``tab``
     (:func:`table`): cubic in both variables; below the first κ node, linear between κ = 0 and it (each entry is
-    even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸). The 16 nodes of each element are gathered at once and
-    weighted by one batched product in the table's float32 (rounding ~5e-8, the table's own; ~3× faster than
-    sixteen float64 passes)."""
+    even or odd in κ, so that is exact to O(κ₀²) = 10⁻⁸). The 16 nodes of each element are gathered at once (R's
+    packed triangles, :func:`pack`) and weighted by one batched product in the table's float32 (rounding ~5e-8,
+    the table's own; ~3× faster than sixteen float64 passes), then unpacked."""
     if "x0" in tab:  # an azimuth-averaged table (κ = 0 only)
         return _azimuthal_lookup(tab, omega)
     x, y = _axes()
@@ -235,7 +265,8 @@ def lookup(tab: dict, omega: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray,
     rows = ix[:, None, None] - 1 + np.arange(4)[None, :, None]
     cols = iy[:, None, None] - 1 + np.arange(4)[None, None, :]
     w = (wx[:, :, None] * wy[:, None, :]).reshape(E, 1, 16).astype(np.float32)
-    R = (w @ tab["R"][rows, cols].reshape(E, 16, N * N))[:, 0].reshape(E, N, N).astype(float)
+    Z = tab["Z"]
+    R = unpack((w @ Z[rows, cols].reshape(E, 16, Z.shape[-1]))[:, 0].astype(float), tab["balance"], tab["mirror"])
     u = (w @ tab["u"][rows, cols].reshape(E, 16, N))[:, 0].astype(float)
     if low.any():  # blend towards κ = 0: t = κ/κ₀
         t = kappa[low] / KAPPA_RANGE[0]

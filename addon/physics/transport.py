@@ -614,7 +614,9 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
 
 def halfspace_solver(key):
     """solve(ω, κ) → (R, u) of half-spaces at σt = 1 for ``key`` = (N_μ, N_φ, μ_c, g), in chunks over the worker
-    threads: what :mod:`.halfspace_table` tabulates."""
+    threads: what :mod:`.halfspace_table` tabulates. Its attributes ``balance`` (√(μw) of each real-basis
+    direction: the weights are the same for a mirror pair, so diag(μw) stays diagonal in that basis) and ``mirror``
+    (:func:`_mirror_signs`) are the reciprocity under which :func:`.halfspace_table.pack` keeps one triangle of R."""
     n_mu, n_phi, mu_c, g = key
     q, ops, streaming = quadrature(n_mu, n_phi, mu_c), _scattering_of(*key), _streaming(n_mu, n_phi, mu_c)
 
@@ -624,6 +626,9 @@ def halfspace_solver(key):
                                                      math.inf), chunks)
         return np.concatenate([p.R for p in parts]), np.concatenate([p.u for p in parts])
 
+    V = real_basis(n_mu, n_phi)
+    solve.balance = np.sqrt(np.diag(to_real((q.mu * q.w * np.eye(q.mu.size))[None].astype(complex), V)[0]).copy())
+    solve.mirror = _mirror_signs(n_mu, n_phi) if n_phi > 0 else np.ones(q.mu.size)
     return solve
 
 
