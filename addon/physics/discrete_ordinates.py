@@ -206,13 +206,19 @@ def upward_under_face(R_inf: np.ndarray, u_inf: np.ndarray, G: np.ndarray, down:
     the face took nine products, two inverses and a solve (641 elements of 24 directions: 31.6 → 20.2 ms on one
     thread); equal to that route within round-off (tests)."""
     K, N = G.shape[0], G.shape[-1]
-    eye = np.eye(N)[None]
+    diagonal = np.arange(N)
     RG = R_inf @ G
-    A = np.empty((K, 2 * N, 2 * N))
-    A[:, :N, :N] = eye - f[None, :, None] * R_inf
-    A[:, :N, N:] = RG - f[None, :, None] * G
-    A[:, N:, :N] = RG - R_b @ G
-    A[:, N:, N:] = eye - R_b @ R_inf
+    A = np.empty((K, 2 * N, 2 * N))  # each block formed in place (the products written into it)
+    top_left, top_right, bottom_left, bottom_right = A[:, :N, :N], A[:, :N, N:], A[:, N:, :N], A[:, N:, N:]
+    np.multiply(-f[None, :, None], R_inf, out=top_left)
+    top_left[:, diagonal, diagonal] += 1.0
+    np.multiply(-f[None, :, None], G, out=top_right)
+    top_right += RG
+    np.matmul(R_b, G, out=bottom_left)
+    np.subtract(RG, bottom_left, out=bottom_left)
+    np.matmul(R_b, R_inf, out=bottom_right)
+    np.negative(bottom_right, out=bottom_right)
+    bottom_right[:, diagonal, diagonal] += 1.0
     e = np.asarray(e, dtype=float)[:, None]
     rhs = np.concatenate([f[None, :] * u_inf, _mv(R_b, down) + e * u_b - _mv(R_inf, down) - e * u_inf], axis=1)
     x = np.linalg.solve(A, rhs[..., None])[..., 0]

@@ -104,7 +104,7 @@ def pack(R: np.ndarray, balance: np.ndarray, mirror: np.ndarray) -> np.ndarray:
 
 
 def unpack(P: np.ndarray, balance: np.ndarray, mirror: np.ndarray) -> np.ndarray:
-    """R (E, N, N) from its :func:`pack`\ ed triangles P (E, N(N + 1)/2)."""
+    """R (E, N, N) from the triangles P (E, N(N + 1)/2) that :func:`pack` keeps."""
     N = balance.size
     rows, cols = np.triu_indices(N)
     R = np.empty((P.shape[0], N, N))
@@ -115,10 +115,10 @@ def unpack(P: np.ndarray, balance: np.ndarray, mirror: np.ndarray) -> np.ndarray
 
 
 def _generate(solve) -> dict:
-    """Z (X, Y, N(N + 1)/2: R :func:`pack`\ ed) and u (X, Y, N) on the lattice, R0 (X, N, N) and u0 (X, N) at κ = 0,
-    from ``solve(ω, κ)`` → (R, u) of half-spaces at σt = 1 (the transport solver itself, whose ``balance`` and
-    ``mirror`` attributes pack R; stored float32: 6e-8 relative, 1.2e-7 of R's largest entry after the balance,
-    far below the interpolation's error), and the balance and mirror signs themselves."""
+    """Z (X, Y, N(N + 1)/2: R as :func:`pack` keeps it) and u (X, Y, N) on the lattice, R0 (X, N, N) and u0 (X, N)
+    at κ = 0, from ``solve(ω, κ)`` → (R, u) of half-spaces at σt = 1 (the transport solver itself, whose
+    ``balance`` and ``mirror`` attributes pack R; stored float32: 6e-8 relative, 1.2e-7 of R's largest entry after
+    the balance, far below the interpolation's error), and the balance and mirror signs themselves."""
     x, y = _axes()
     X, Y = np.meshgrid(x, y, indexing="ij")
     R, u = solve((1.0 / (1.0 + np.exp(X))).ravel(), np.exp(Y).ravel())
