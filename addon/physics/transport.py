@@ -519,9 +519,19 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
         nodes = np.array([reach[m][1] for m in low])  # (media, LOW_NODES)
         a, b = _low_frequency_weights(nodes[which], np.array([x for _, x in wanted]))
         at = _gather([nodes_of[m][n] for m in low for n in reach[m][1]], 4)  # the nodes' operators
-        R, T, u, d = (A.reshape(len(low), LOW_NODES, *A.shape[1:])[which] for A in at)
-        R, T = (np.einsum("ep,epij->eij", a, A) + np.einsum("ep,epij->eij", b, A) * flip for A in (R, T))
-        u, d = (np.einsum("ep,epi->ei", a, v) + np.einsum("ep,epi->ei", b, v) * s for v in (u, d))
+        # f(k) = Σ a_p f(x_p) + S (Σ b_p f(x_p)) S = [a | b] · [f(x_p); S f(x_p) S] per medium: the four operators
+        # side by side as columns, every medium's elements (consecutive in ``wanted``) padded to the most any
+        # medium has, so that one batched product interpolates them all
+        N, M = q.mu.size, len(low)
+        cols = np.concatenate([A.reshape(M, LOW_NODES, -1) for A in at], axis=2)  # (media, nodes, 2N² + 2N)
+        signs = np.concatenate([flip.ravel(), flip.ravel(), s, s])
+        counts = np.bincount(which, minlength=M)
+        slot = np.arange(which.size) - np.repeat(np.cumsum(counts) - counts, counts)  # its row in its medium
+        weights = np.zeros((M, int(counts.max()), 2 * LOW_NODES))
+        weights[which, slot] = np.concatenate([a, b], axis=1)
+        out = (weights @ np.concatenate([cols, cols * signs], axis=1))[which, slot]
+        R, T = (out[:, j * N * N:(j + 1) * N * N].reshape(-1, N, N) for j in (0, 1))
+        u, d = out[:, 2 * N * N:2 * N * N + N], out[:, 2 * N * N + N:]
         _keep(nodes_of, wanted, (R, T, u, d))
     R, T, u, d = _gather([nodes_of[m][x] for m, x in zip(media, kk)], 2 if semi else 4)
     if semi:
@@ -612,11 +622,13 @@ def _slab_from_table(tab: dict, k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.
     return out
 
 
+@lru_cache(maxsize=32)
 def halfspace_solver(key):
     """solve(ω, κ) → (R, u) of half-spaces at σt = 1 for ``key`` = (N_μ, N_φ, μ_c, g), in chunks over the worker
     threads: what :mod:`.halfspace_table` tabulates. Its attributes ``balance`` (√(μw) of each real-basis
     direction: the weights are the same for a mirror pair, so diag(μw) stays diagonal in that basis) and ``mirror``
-    (:func:`_mirror_signs`) are the reciprocity under which :func:`.halfspace_table.pack` keeps one triangle of R."""
+    (:func:`_mirror_signs`) are the reciprocity under which :func:`.halfspace_table.pack` keeps one triangle of R.
+    Made once per key (it holds nothing that depends on a skin)."""
     n_mu, n_phi, mu_c, g = key
     q, ops, streaming = quadrature(n_mu, n_phi, mu_c), _scattering_of(*key), _streaming(n_mu, n_phi, mu_c)
 
