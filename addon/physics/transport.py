@@ -494,11 +494,14 @@ def layer_slabs(k: np.ndarray, sigma_t: np.ndarray, sigma_s: np.ndarray, g: np.n
         else:
             jobs[(m, x)] = None
     if jobs:
-        groups = {}  # elements of the same g share the scattering operators
-        for m, x in jobs:
-            groups.setdefault(m[2], []).append((m, x))
+        groups = {}  # elements of the same g share the scattering operators (a skin's layers: one g)
+        if len({m[2] for m in nodes_of}) == 1:  # (every job's medium is one of the batch's)
+            groups[next(iter(jobs))[0][2]] = list(jobs)
+        else:
+            for m, x in jobs:
+                groups.setdefault(m[2], []).append((m, x))
         for g_value, members in groups.items():
-            kj, sj, ssj = (np.array(v) for v in zip(*((x, m[0], m[1]) for m, x in members)))
+            kj, sj, ssj = np.array([(x, m[0], m[1]) for m, x in members]).T.copy()
             key = (q.n_mu, q.n_phi, mu_c, g_value)
             ops, streaming = _scattering_of(q.n_mu, q.n_phi, mu_c, g_value), _streaming(q.n_mu, q.n_phi, mu_c)
             tab = halfspace_table.table(key, halfspace_solver(key))  # the default skin's g and face
