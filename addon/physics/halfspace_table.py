@@ -209,7 +209,8 @@ def _agrees(data: dict, solve) -> bool:
     regenerated, not trusted."""
     x, y = _axes()
     if data["Z"].shape[:2] != (x.size, y.size) or data["R0"].shape[0] != x.size or not (
-            np.array_equal(data["balance"], solve.balance) and np.array_equal(data["mirror"], solve.mirror)):
+            np.allclose(data["balance"], solve.balance, rtol=1e-12, atol=0)
+            and np.array_equal(data["mirror"], solve.mirror)):  # (the balance to round-off: another BLAS's last bit)
         return False
     nodes = [(x.size // 2, y.size // 2), (3, y.size - 4), (x.size - 4, 3)]
     ix, iy = (np.array(v) for v in zip(*nodes))
