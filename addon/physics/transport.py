@@ -641,8 +641,8 @@ def halfspace_solver(key):
                                                      math.inf), chunks)
         return np.concatenate([p.R for p in parts]), np.concatenate([p.u for p in parts])
 
-    V = real_basis(n_mu, n_phi)
-    solve.balance = np.sqrt(np.diag(to_real((q.mu * q.w * np.eye(q.mu.size))[None].astype(complex), V)[0]).copy())
+    # diag(Vᴴ diag(μw) V): each real-basis column's share |V|² of its directions' μw
+    solve.balance = np.sqrt((np.abs(real_basis(n_mu, n_phi)) ** 2).T @ (q.mu * q.w))
     solve.mirror = _mirror_signs(n_mu, n_phi) if n_phi > 0 else np.ones(q.mu.size)
     return solve
 
